@@ -1,0 +1,10 @@
+//! The plant: a deterministic 1 kHz model of an AT-based parallel hybrid powertrain.
+//!
+//! Engine, starter-generator, mode clutch, traction motor, battery, six-speed planetary gear
+//! train with shifting and slip, oil pumps and line-pressure regulator, vehicle and road, and the
+//! cycle-following driver of the test bench. Each component has `XParams` (deserialized and
+//! validated once), an `XState` (Copy, one step) and a `step`. Time is a step count with a fixed
+//! dt of [`shm_schema::STEP_S`]; model code never reads a clock.
+
+pub mod config;
+pub mod transmission;

@@ -1,0 +1,1 @@
+//! The planetary gear train: topology, lever analysis, friction elements and shifting.

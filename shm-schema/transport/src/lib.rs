@@ -1,0 +1,1 @@
+//! iceoryx2 endpoints shared by the plant and controller processes.

@@ -1,0 +1,15 @@
+//! The `hil` tools as a library: one module per subcommand, so that tests can call what the
+//! command line calls.
+
+pub mod exit;
+
+pub mod bench;
+pub mod bench_test;
+pub mod compare;
+pub mod doctor;
+pub mod golden;
+pub mod map;
+pub mod run;
+pub mod study;
+
+pub use exit::BadInput;

@@ -1,0 +1,56 @@
+//! The `hil` command line: a thin binary over the plant, controller and transport libraries.
+//!
+//! Exit codes: 0 success, 1 the run or command failed (a fault), 2 bad input (a config, cycle,
+//! calibration or argument that cannot be used; the message says which file, key and value).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, run, study};
+
+/// HIL plant server for line-pressure control of an AT-based parallel HEV.
+#[derive(Parser)]
+#[command(name = "hil", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run plant and controller in closed loop over a drive cycle.
+    Run(run::Args),
+    /// Run both line-pressure strategies and compare fuel, pump energy and line pressure.
+    Compare(compare::Args),
+    /// Derive the line-pressure calibration from the gear train (lever analysis).
+    Map(map::Args),
+    /// The paper's bench test: fixed gear, stepped input torque, both strategies.
+    BenchTest(bench_test::Args),
+    /// Parameter study: how the fuel saving moves with one assumption.
+    Study(study::Args),
+    /// Latency benchmarks beside the host's own limits.
+    Bench(bench::Args),
+    /// Grade this host for real-time use.
+    Doctor(doctor::Args),
+    /// Check or regenerate the regression golden.
+    Golden(golden::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => run::main(a),
+        Command::Compare(a) => compare::main(a),
+        Command::Map(a) => map::main(a),
+        Command::BenchTest(a) => bench_test::main(a),
+        Command::Study(a) => study::main(a),
+        Command::Bench(a) => bench::main(a),
+        Command::Doctor(a) => doctor::main(a),
+        Command::Golden(a) => golden::main(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => exit::report(&e),
+    }
+}
