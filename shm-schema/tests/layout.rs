@@ -17,20 +17,20 @@ fn header_layout_is_pinned() {
 
 #[test]
 fn plant_state_layout_is_pinned() {
-    assert_eq!(size_of::<PlantState>(), 304);
+    assert_eq!(size_of::<PlantState>(), 280);
     assert_eq!(align_of::<PlantState>(), 8);
     assert_eq!(offset_of!(PlantState, header), 0);
     assert_eq!(offset_of!(PlantState, accel_pedal), 32);
-    assert_eq!(offset_of!(PlantState, soc), 120);
-    assert_eq!(offset_of!(PlantState, line_pressure_pa), 160);
-    assert_eq!(offset_of!(PlantState, element_pressure_pa), 200);
-    assert_eq!(offset_of!(PlantState, gear), 264);
-    assert_eq!(offset_of!(PlantState, fault_flags), 284);
+    assert_eq!(offset_of!(PlantState, soc), 112);
+    assert_eq!(offset_of!(PlantState, line_pressure_pa), 152);
+    assert_eq!(offset_of!(PlantState, element_pressure_pa), 192);
+    assert_eq!(offset_of!(PlantState, gear), 256);
+    assert_eq!(offset_of!(PlantState, fault_flags), 276);
 }
 
 #[test]
 fn control_command_layout_is_pinned() {
-    assert_eq!(size_of::<ControlCommand>(), 200);
+    assert_eq!(size_of::<ControlCommand>(), 192);
     assert_eq!(align_of::<ControlCommand>(), 8);
     assert_eq!(offset_of!(ControlCommand, engine_torque_nm), 32);
     assert_eq!(offset_of!(ControlCommand, element_pressure_pa), 72);
