@@ -2,6 +2,7 @@
 //! command line calls.
 
 pub mod exit;
+pub mod figures;
 
 pub mod bench;
 pub mod bench_test;
