@@ -1,0 +1,69 @@
+//! Core pinning and real-time scheduling, each used when permitted and reported when not.
+//!
+//! SCHED_FIFO busy loops are throttled by the kernel (sched_rt_runtime_us, 950 ms of every
+//! 1000 ms by default) and starve a SCHED_OTHER peer on the same core, so a process that gets
+//! SCHED_FIFO must block (event waits) rather than spin: see [`crate::WaitStrategy::under_fifo`].
+
+/// Number of cores this process may run on.
+pub fn core_count() -> usize {
+    core_affinity::get_core_ids().map(|c| c.len()).unwrap_or(1).max(1)
+}
+
+/// Pins the calling thread to the `index`-th core this process may run on.
+pub fn pin_to_core(index: usize) -> Result<usize, String> {
+    let cores = core_affinity::get_core_ids()
+        .ok_or_else(|| "cannot read the CPU affinity mask".to_string())?;
+    let core = cores.get(index).ok_or_else(|| {
+        format!(
+            "core index {index} does not exist; allowed: 0 to {}",
+            cores.len().saturating_sub(1)
+        )
+    })?;
+    if core_affinity::set_for_current(*core) {
+        Ok(core.id)
+    } else {
+        Err(format!("sched_setaffinity to core {} was refused", core.id))
+    }
+}
+
+/// Outcome of a real-time request, for a one-line report.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RtOutcome {
+    /// Granted.
+    Granted,
+    /// Refused by the kernel, with the reason to show the user.
+    Refused(String),
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority` (1..=99).
+pub fn try_sched_fifo(priority: i32) -> RtOutcome {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        RtOutcome::Granted
+    } else {
+        let err = std::io::Error::last_os_error();
+        RtOutcome::Refused(format!(
+            "SCHED_FIFO priority {priority} not permitted ({err}); needs CAP_SYS_NICE or an \
+             RLIMIT_RTPRIO >= {priority} (ulimit -r); continuing under SCHED_OTHER"
+        ))
+    }
+}
+
+/// Locks current and future pages in RAM (mlockall), so that no page fault stalls a step.
+pub fn try_mlockall() -> RtOutcome {
+    // SAFETY: mlockall takes flags only.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        RtOutcome::Granted
+    } else {
+        let err = std::io::Error::last_os_error();
+        RtOutcome::Refused(format!(
+            "mlockall not permitted ({err}); needs CAP_IPC_LOCK or a larger RLIMIT_MEMLOCK \
+             (ulimit -l); pages may fault during the run"
+        ))
+    }
+}
