@@ -7,4 +7,5 @@
 //! dt of [`shm_schema::STEP_S`]; model code never reads a clock.
 
 pub mod config;
+pub mod hydraulics;
 pub mod transmission;
