@@ -28,6 +28,8 @@ use std::time::{Duration, SystemTime};
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
+use shm_transport::WaitStrategy;
+
 use crate::BadInput;
 use hist::{Percentiles, Tagged};
 
@@ -107,7 +109,7 @@ struct Kept {
 /// Runs the subcommand.
 pub fn main(args: Args) -> Result<ExitCode> {
     if let Some(run_id) = &args.ipc_echo {
-        let wait = ipc::Wait::parse(&args.wait).ok_or_else(|| {
+        let wait = WaitStrategy::parse(&args.wait).ok_or_else(|| {
             BadInput(format!(
                 "--wait '{}': allowed spin, yield, event",
                 args.wait
@@ -142,15 +144,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
         .into());
     }
     let cores = host::info().cores;
+    // The lockstep loop's automatic choice: spin only on distinct pinned cores.
     let wait = match args.wait.as_str() {
-        "auto" => {
-            if cores >= 2 {
-                ipc::Wait::Spin
-            } else {
-                ipc::Wait::Yield
-            }
-        }
-        w => ipc::Wait::parse(w)
+        "auto" => shm_transport::choose_wait(false, cores >= 2),
+        w => WaitStrategy::parse(w)
             .ok_or_else(|| BadInput(format!("--wait '{w}': allowed auto, spin, yield, event")))?,
     };
     let budget = Budget::new(args.quick, args.duration);
@@ -204,18 +201,12 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
 
     if parts.contains(&"ipc") {
+        // Yield hands the one core back and forth; spin and event use a core each.
+        let distinct = cores >= 2 && wait != WaitStrategy::Yield;
         let placement = ipc::Placement {
             wait,
-            ping_core: if wait == ipc::Wait::Spin && cores >= 2 {
-                Some(0)
-            } else {
-                Some(0)
-            },
-            echo_core: if wait == ipc::Wait::Spin && cores >= 2 {
-                Some(1)
-            } else {
-                Some(0)
-            },
+            ping_core: Some(0),
+            echo_core: Some(if distinct { 1 } else { 0 }),
         };
         let start = t0.elapsed();
         let exe2 = exe.clone();
