@@ -12,7 +12,7 @@ pub const BUILTIN_TOML: &str = include_str!("../../config/hydraulics.toml");
 pub const BUILTIN_ORIGIN: &str = "plant/config/hydraulics.toml (built-in)";
 
 /// Bad hydraulic parameters.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HydraulicsError {
     /// The file is not valid TOML, misses a key, has an unknown key or a value of the wrong type.
     #[error("{origin}: cannot read the hydraulics parameters: {source}")]
