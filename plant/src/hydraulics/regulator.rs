@@ -11,18 +11,22 @@
 //!
 //! Hysteresis (paper section 3.3.1, Fig. 4: the pressure for falling and rising current lie on
 //! two branches Phys apart, "the actual line pressure can be lower than the required line
-//! pressure by as much as Phys"). Modelled as a play (backlash) operator of width Phys on the
-//! pressure command, one-sided below it:
+//! pressure by as much as Phys"). Modelled as a play (backlash) operator on the pressure
+//! command, one-sided below it:
 //!
 //! ```text
-//! P_h[k] = clamp(P_h[k-1], P_cmd[k] - Phys, P_cmd[k])
+//! P_h[k] = clamp(P_h[k-1], L(P_cmd[k]), P_cmd[k])
+//! L(P_cmd) = max(P_cmd - Phys, Pinit, 2 P_cmd - Pmax)
 //! ```
 //!
 //! A command that falls drags P_h down with it (P_h = P_cmd: the nominal characteristic is the
 //! falling-pressure branch); a command that rises leaves P_h up to Phys below it (P_h =
-//! P_cmd - Phys when it rose by more than Phys); small reversals inside the band do not move
+//! P_cmd - Phys once it rose by more than Phys); small reversals inside the band do not move
 //! P_h at all. The settled line pressure thus always lies in [P_cmd - Phys, P_cmd], which is
-//! what the paper's margin Pmargin = Phys + Pkiss covers.
+//! what the paper's margin Pmargin = Phys + Pkiss covers. The band closes at both ends of the
+//! range, as the loop of a saturating valve does: at Pinit the regulator sits on its floor,
+//! and towards Pmax the solenoid reaches its stop (signal saturated), so the band narrows
+//! linearly over the last Phys and zero current gives exactly Pmax from either direction [A].
 //!
 //! Response: the line pressure P follows its target first-order,
 //!
@@ -86,9 +90,13 @@ impl Regulator {
         self.signal_min_pa + (p - self.p_init_pa) / self.gain
     }
 
-    /// One step of the play operator: the new hysteresis state for command `p_cmd_pa`.
+    /// One step of the play operator: the new hysteresis state for command `p_cmd_pa` (in
+    /// [Pinit, Pmax]).
     pub fn play(&self, state_pa: f64, p_cmd_pa: f64) -> f64 {
-        state_pa.max(p_cmd_pa - self.hysteresis_pa).min(p_cmd_pa)
+        let lower = (p_cmd_pa - self.hysteresis_pa)
+            .max(self.p_init_pa)
+            .max(2.0 * p_cmd_pa - self.p_max_pa);
+        state_pa.max(lower).min(p_cmd_pa)
     }
 
     /// Fraction of the remaining error closed in one step of `dt_s`: 1 - exp(-dt/tau).
