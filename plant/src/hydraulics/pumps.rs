@@ -46,6 +46,10 @@ pub struct Mop {
     pub volumetric_efficiency: f64,
     /// eta_mech.
     pub mechanical_efficiency: f64,
+    /// eta_vol * D / (2 pi), m^3/rad.
+    flow_per_rad: f64,
+    /// D / (2 pi eta_mech), N m/Pa.
+    torque_per_pa: f64,
 }
 
 /// What a pump does in one step.
@@ -64,16 +68,19 @@ pub struct PumpPoint {
 impl Mop {
     /// From `[mop]`.
     pub fn new(p: &MopParams) -> Self {
+        let d = p.displacement_cc_per_rev * M3_PER_CC / std::f64::consts::TAU;
         Self {
-            displacement_m3_per_rad: p.displacement_cc_per_rev * M3_PER_CC / std::f64::consts::TAU,
+            displacement_m3_per_rad: d,
             volumetric_efficiency: p.volumetric_efficiency,
             mechanical_efficiency: p.mechanical_efficiency,
+            flow_per_rad: p.volumetric_efficiency * d,
+            torque_per_pa: d / p.mechanical_efficiency,
         }
     }
 
     /// Delivered flow at input-shaft speed `input_speed_rad_s`, m^3/s.
     pub fn flow_m3_s(&self, input_speed_rad_s: f64) -> f64 {
-        self.volumetric_efficiency * self.displacement_m3_per_rad * forward(input_speed_rad_s)
+        self.flow_per_rad * forward(input_speed_rad_s)
     }
 
     /// Flow, torque and power at input-shaft speed `input_speed_rad_s` and line pressure
@@ -81,13 +88,13 @@ impl Mop {
     pub fn point(&self, input_speed_rad_s: f64, line_pressure_pa: f64) -> PumpPoint {
         let w = forward(input_speed_rad_s);
         let torque_nm = if w > 0.0 {
-            line_pressure_pa.max(0.0) * self.displacement_m3_per_rad / self.mechanical_efficiency
+            line_pressure_pa.max(0.0) * self.torque_per_pa
         } else {
             0.0
         };
         PumpPoint {
             speed_rad_s: w,
-            flow_m3_s: self.flow_m3_s(w),
+            flow_m3_s: self.flow_per_rad * w,
             torque_nm,
             shaft_power_w: torque_nm * w,
         }
@@ -109,6 +116,12 @@ pub struct Eop {
     pub mechanical_efficiency: f64,
     /// eta_motor * eta_dcdc: pump shaft power / HV electric power.
     pub electric_efficiency: f64,
+    /// eta_vol * D / (2 pi), m^3/rad.
+    flow_per_rad: f64,
+    /// D / (2 pi eta_mech), N m/Pa.
+    torque_per_pa: f64,
+    /// 1 / (eta_motor * eta_dcdc).
+    inv_electric_efficiency: f64,
 }
 
 /// What the EOP does in one step.
@@ -123,30 +136,35 @@ pub struct EopPoint {
 impl Eop {
     /// From `[eop]`.
     pub fn new(p: &EopParams) -> Self {
+        let d = p.displacement_cc_per_rev * M3_PER_CC / std::f64::consts::TAU;
+        let electric_efficiency = p.motor_efficiency * p.dcdc_efficiency;
         Self {
-            displacement_m3_per_rad: p.displacement_cc_per_rev * M3_PER_CC / std::f64::consts::TAU,
+            displacement_m3_per_rad: d,
             min_speed_rad_s: p.min_speed_rpm * RAD_S_PER_RPM,
             max_speed_rad_s: p.max_speed_rpm * RAD_S_PER_RPM,
             volumetric_efficiency: p.volumetric_efficiency,
             mechanical_efficiency: p.mechanical_efficiency,
-            electric_efficiency: p.motor_efficiency * p.dcdc_efficiency,
+            electric_efficiency,
+            flow_per_rad: p.volumetric_efficiency * d,
+            torque_per_pa: d / p.mechanical_efficiency,
+            inv_electric_efficiency: electric_efficiency.recip(),
         }
     }
 
     /// Speed the EOP runs at for command `cmd_rad_s`, rad/s: 0 below n_min (or non-finite),
     /// otherwise clamped to n_max.
     pub fn speed_rad_s(&self, cmd_rad_s: f64) -> f64 {
-        // `!(x >= min)` is also true for NaN.
-        if !(cmd_rad_s >= self.min_speed_rad_s) {
-            0.0
-        } else {
+        // NaN fails the comparison and stops the pump.
+        if cmd_rad_s >= self.min_speed_rad_s {
             cmd_rad_s.min(self.max_speed_rad_s)
+        } else {
+            0.0
         }
     }
 
     /// Delivered flow at speed command `cmd_rad_s`, m^3/s.
     pub fn flow_m3_s(&self, cmd_rad_s: f64) -> f64 {
-        self.volumetric_efficiency * self.displacement_m3_per_rad * self.speed_rad_s(cmd_rad_s)
+        self.flow_per_rad * self.speed_rad_s(cmd_rad_s)
     }
 
     /// Flow, shaft torque and power and electric power at speed command `cmd_rad_s` and line
@@ -154,7 +172,7 @@ impl Eop {
     pub fn point(&self, cmd_rad_s: f64, line_pressure_pa: f64) -> EopPoint {
         let w = self.speed_rad_s(cmd_rad_s);
         let torque_nm = if w > 0.0 {
-            line_pressure_pa.max(0.0) * self.displacement_m3_per_rad / self.mechanical_efficiency
+            line_pressure_pa.max(0.0) * self.torque_per_pa
         } else {
             0.0
         };
@@ -162,11 +180,11 @@ impl Eop {
         EopPoint {
             pump: PumpPoint {
                 speed_rad_s: w,
-                flow_m3_s: self.volumetric_efficiency * self.displacement_m3_per_rad * w,
+                flow_m3_s: self.flow_per_rad * w,
                 torque_nm,
                 shaft_power_w,
             },
-            electric_power_w: shaft_power_w / self.electric_efficiency,
+            electric_power_w: shaft_power_w * self.inv_electric_efficiency,
         }
     }
 }

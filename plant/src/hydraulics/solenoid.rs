@@ -28,6 +28,8 @@ pub struct Lcsv {
     pub max_signal_pa: f64,
     /// p_sig_min, Pa.
     pub min_signal_pa: f64,
+    /// I_2 - I_1, A.
+    current_span_a: f64,
 }
 
 impl Lcsv {
@@ -38,6 +40,7 @@ impl Lcsv {
             current_at_min_signal_a: p.current_at_min_signal_a,
             max_signal_pa: p.max_signal_kpa * PA_PER_KPA,
             min_signal_pa: p.min_signal_kpa * PA_PER_KPA,
+            current_span_a: p.current_at_min_signal_a - p.current_at_max_signal_a,
         }
     }
 
@@ -49,8 +52,8 @@ impl Lcsv {
         } else {
             0.0
         };
-        let span_a = self.current_at_min_signal_a - self.current_at_max_signal_a;
-        let x = ((i - self.current_at_max_signal_a) / span_a).clamp(0.0, 1.0);
+        // A division, not a stored reciprocal, so that I_2 maps exactly onto p_sig_min.
+        let x = ((i - self.current_at_max_signal_a) / self.current_span_a).clamp(0.0, 1.0);
         self.max_signal_pa - (self.max_signal_pa - self.min_signal_pa) * x
     }
 
