@@ -8,7 +8,7 @@
 //!
 //! nu kinematic viscosity in cSt (mm^2/s), T absolute temperature in K; A and B are fitted
 //! through two points of `[atf]` (about 30 cSt at 40 C and 6 cSt at 100 C for a low-viscosity
-//! ATF [A]). The fit gives about 9.2 cSt at 80 C, 4.2 cSt at 120 C and 3000 cSt at -30 C.
+//! ATF \[A\]). The fit gives about 9.2 cSt at 80 C, 4.2 cSt at 120 C and 3000 cSt at -30 C.
 //!
 //! Flow demand Qreq (paper, section 2.2 and its eq. 1: spool-port, solenoid and seal-ring
 //! leakage plus lubrication flow, all rising as the fluid thins) is modelled with two parts:
@@ -23,11 +23,11 @@
 //!   proportional to sqrt(P).
 //!
 //! P line pressure in Pa (gauge, sump at 0), P_ref the reference pressure of `[flow_demand]`
-//! (Pa). Q_or (m^3/s) and K_lam (m^3/s * cSt) are [D]: the unique values that reproduce the
-//! paper's 3 L/min at -30 C and 23 L/min at 120 C [R] at P_ref through the viscosity fit above.
+//! (Pa). Q_or (m^3/s) and K_lam (m^3/s * cSt) are \[D\]: the unique values that reproduce the
+//! paper's 3 L/min at -30 C and 23 L/min at 120 C \[R\] at P_ref through the viscosity fit above.
 //! With the built-in values, Q_or = 2.97 L/min and K_lam = 84.9 L/min * cSt, so the demand at
 //! P_ref is 12.2 L/min at 80 C. The paper also names shaft speed as a factor of the lubrication
-//! flow; it is left out here [A].
+//! flow; it is left out here \[A\].
 //!
 //! When the pumps deliver less than Qreq at the regulated pressure, the regulator's spill port
 //! closes and the line settles where the leakage equals the supply: P solves Qreq(P) = Q, a
@@ -85,9 +85,9 @@ pub struct FlowDemand {
     viscosity: Viscosity,
     /// Reference pressure P_ref, Pa.
     pub p_ref_pa: f64,
-    /// Orifice (viscosity-independent) share at P_ref, Q_or, m^3/s. [D]
+    /// Orifice (viscosity-independent) share at P_ref, Q_or, m^3/s. \[D\]
     pub orifice_flow_ref_m3_s: f64,
-    /// Laminar share at P_ref times viscosity, K_lam, m^3/s * cSt. [D]
+    /// Laminar share at P_ref times viscosity, K_lam, m^3/s * cSt. \[D\]
     pub laminar_flow_ref_m3_s_cst: f64,
     /// ATF temperature the coefficients below hold for, degC.
     temp_c: f64,

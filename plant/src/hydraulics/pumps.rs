@@ -17,11 +17,11 @@
 //! the demand.
 //!
 //! MOP: shaft = AT input shaft. Only forward rotation pumps (the suction side runs dry in
-//! reverse [A]); for w <= 0 flow and torque are zero. The torque loads the input shaft, >= 0,
+//! reverse \[A\]); for w <= 0 flow and torque are zero. The torque loads the input shaft, >= 0,
 //! opposing rotation.
 //!
 //! EOP: speed commanded by the TCU, clamped to its operating range [n_min, n_max] (100-2500 rpm
-//! [R]); a command below n_min (or non-finite) stops it. Its motor is fed from the HV battery
+//! \[R\]); a command below n_min (or non-finite) stops it. Its motor is fed from the HV battery
 //! through the low-voltage DC/DC converter:
 //!
 //! ```text
@@ -29,10 +29,10 @@
 //! ```
 //!
 //! and is zero when stopped. The speed change is taken as immediate: the EOP's spin-up (about
-//! 0.1 s) is of the order of the regulator's time constant and is lumped into it [A].
+//! 0.1 s) is of the order of the regulator's time constant and is lumped into it \[A\].
 //!
-//! Sources: TARGET_HEV.md (EOP 6.46 cc/rev, 100-2500 rpm [R]; MOP 10-14 cc/rev,
-//! efficiencies [A]); paper section 2.2, eq. 2.
+//! Sources: TARGET_HEV.md (EOP 6.46 cc/rev, 100-2500 rpm \[R\]; MOP 10-14 cc/rev,
+//! efficiencies \[A\]); paper section 2.2, eq. 2.
 
 use super::params::{EopParams, MopParams};
 use super::units::{M3_PER_CC, RAD_S_PER_RPM};

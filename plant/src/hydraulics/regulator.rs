@@ -1,7 +1,7 @@
 //! Regulator valve: LCSV signal to line pressure, hysteresis band, first-order response.
 //!
 //! Static map (the spool balances signal force plus spring against line pressure, so the map is
-//! affine; its two constants follow from the end points [D]):
+//! affine; its two constants follow from the end points \[D\]):
 //!
 //! ```text
 //! P_cmd = Pinit + (Pmax - Pinit) * (p_sig - p_sig_min) / (p_sig_max - p_sig_min)
@@ -26,7 +26,7 @@
 //! what the paper's margin Pmargin = Phys + Pkiss covers. The band closes at both ends of the
 //! range, as the loop of a saturating valve does: at Pinit the regulator sits on its floor,
 //! and towards Pmax the solenoid reaches its stop (signal saturated), so the band narrows
-//! linearly over the last Phys and zero current gives exactly Pmax from either direction [A].
+//! linearly over the last Phys and zero current gives exactly Pmax from either direction \[A\].
 //!
 //! Response: the line pressure P follows its target first-order,
 //!
@@ -36,7 +36,7 @@
 //!
 //! integrated exactly over a step (P += (1 - exp(-dt/tau)) (P_target - P)). P_flow is the
 //! pressure the pumps' flow can hold against the leakage (see flow.rs); tau lumps the
-//! regulator spool and the line's compliance [A].
+//! regulator spool and the line's compliance \[A\].
 
 use super::params::HydraulicsParams;
 use super::solenoid::Lcsv;
@@ -55,7 +55,7 @@ pub struct Regulator {
     pub time_constant_s: f64,
     /// Lowest LCSV signal, Pa (maps to Pinit).
     signal_min_pa: f64,
-    /// dP_cmd / dp_sig, Pa/Pa. [D]
+    /// dP_cmd / dp_sig, Pa/Pa. \[D\]
     gain: f64,
 }
 

@@ -9,9 +9,9 @@
 //! ```
 //!
 //! I coil current in A, p_sig signal pressure in Pa; I_1 = 50 mA, p_sig_max = 500 kPa,
-//! I_2 = 850 mA, p_sig_min = 10 kPa [R] (TARGET_HEV.md). Normal-high: no current gives the
+//! I_2 = 850 mA, p_sig_min = 10 kPa \[R\] (TARGET_HEV.md). Normal-high: no current gives the
 //! highest signal, hence Pmax at the regulator, which makes zero current the fail-safe. The
-//! linear shape between the points is [A] (VFS are designed for a near-linear force-current
+//! linear shape between the points is \[A\] (VFS are designed for a near-linear force-current
 //! range). The hysteresis of the solenoid is modelled at line level, in the regulator.
 
 use super::params::LcsvParams;
