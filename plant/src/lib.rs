@@ -6,6 +6,25 @@
 //! validated once), an `XState` (Copy, one step) and a `step`. Time is a step count with a fixed
 //! dt of [`shm_schema::STEP_S`]; model code never reads a clock.
 
+pub mod battery;
 pub mod config;
+pub mod cycle;
+pub mod driver;
+pub mod drivetrain;
+pub mod engine;
 pub mod hydraulics;
+pub mod isg;
+pub mod mode_clutch;
+pub mod motor;
+pub mod plant;
+pub mod table;
+pub mod totals;
+pub mod trace;
 pub mod transmission;
+pub mod vehicle;
+
+pub use config::{ConfigError, PlantConfig};
+pub use cycle::{Cycle, CycleError};
+pub use plant::{Plant, PlantError};
+pub use totals::{EnergyBooks, SlipEvent, Totals};
+pub use trace::TraceRow;

@@ -1,0 +1,407 @@
+//! Drive cycles: target speed (and optional road grade) against time.
+//!
+//! A cycle is a CSV file with the header `time_s,speed_kmh` and an optional `grade_pct` column
+//! (rise over run x 100). Between rows the target is linear in time:
+//! v*(t) = v_j + (t - t_j) (v_{j+1} - v_j) / (t_{j+1} - t_j), held at the last row after the end.
+//! Time must rise strictly; speeds must be finite and >= 0. The built-in cycle is the EPA FTP-72
+//! (UDDS) schedule, 1 Hz, 1370 rows (plant/data/ftp72.csv, US EPA, public domain).
+
+use std::path::Path;
+
+const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
+
+/// Name that selects the built-in FTP-72 cycle in [`Cycle::resolve`].
+pub const FTP72_NAME: &str = "ftp72";
+
+/// km/h per m/s.
+const KMH_PER_MPS: f64 = 3.6;
+
+/// Why a cycle file cannot be used. Every variant names the file, and where it applies the row
+/// (1-based line number in the file) and the column.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CycleError {
+    /// The file cannot be read.
+    #[error("{file}: cannot read the cycle file: {message}")]
+    Io {
+        /// File name.
+        file: String,
+        /// OS message.
+        message: String,
+    },
+    /// The header lacks a required column.
+    #[error("{file}: row 1 (header) has no column `{column}`; required columns: time_s, speed_kmh (optional: grade_pct); found: {found}")]
+    MissingColumn {
+        /// File name.
+        file: String,
+        /// Missing column.
+        column: String,
+        /// Header as found.
+        found: String,
+    },
+    /// A row has fewer fields than the header.
+    #[error("{file}: row {row}: {found} fields, the header has {expected}")]
+    ShortRow {
+        /// File name.
+        file: String,
+        /// 1-based line number.
+        row: usize,
+        /// Fields found.
+        found: usize,
+        /// Fields in the header.
+        expected: usize,
+    },
+    /// A field is not a number.
+    #[error("{file}: row {row}, column `{column}`: `{value}` is not a number")]
+    NotANumber {
+        /// File name.
+        file: String,
+        /// 1-based line number.
+        row: usize,
+        /// Column name.
+        column: String,
+        /// Text found.
+        value: String,
+    },
+    /// Time does not rise strictly.
+    #[error("{file}: row {row}, column `time_s`: {value} does not exceed the previous time {previous}; allowed: strictly increasing time")]
+    NonIncreasingTime {
+        /// File name.
+        file: String,
+        /// 1-based line number.
+        row: usize,
+        /// Time found.
+        value: f64,
+        /// Time of the previous row.
+        previous: f64,
+    },
+    /// A value is out of range.
+    #[error("{file}: row {row}, column `{column}`: {value}; allowed: {allowed}")]
+    OutOfRange {
+        /// File name.
+        file: String,
+        /// 1-based line number.
+        row: usize,
+        /// Column name.
+        column: String,
+        /// Value found.
+        value: f64,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// Fewer than two data rows.
+    #[error("{file}: {rows} data rows; a cycle needs at least 2")]
+    TooShort {
+        /// File name.
+        file: String,
+        /// Data rows found.
+        rows: usize,
+    },
+}
+
+/// A drive cycle: target speed and grade against time, starting at t = 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cycle {
+    name: String,
+    time_s: Vec<f64>,
+    speed_mps: Vec<f64>,
+    grade: Vec<f64>,
+}
+
+impl Cycle {
+    /// The built-in EPA FTP-72 cycle.
+    pub fn builtin_ftp72() -> Self {
+        // Invariant: the embedded file is checked by the test
+        // `builtin_ftp72_has_the_epa_distance_and_peak`; parsing it cannot fail at run time.
+        Self::from_csv_str(FTP72_CSV, "ftp72 (built-in plant/data/ftp72.csv)")
+            .expect("embedded FTP-72 cycle parses")
+    }
+
+    /// Reads a cycle CSV file.
+    pub fn from_csv_path(path: &Path) -> Result<Self, CycleError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| CycleError::Io {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        Self::from_csv_str(&text, &file)
+    }
+
+    /// `"ftp72"` names the built-in cycle; anything else is a path to a CSV file.
+    pub fn resolve(name_or_path: &str) -> Result<Self, CycleError> {
+        if name_or_path == FTP72_NAME {
+            Ok(Self::builtin_ftp72())
+        } else {
+            Self::from_csv_path(Path::new(name_or_path))
+        }
+    }
+
+    /// Parses cycle CSV text; `file` names the source in errors. Lines starting with `#` and
+    /// blank lines are skipped.
+    pub fn from_csv_str(text: &str, file: &str) -> Result<Self, CycleError> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim()))
+            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
+        let (_, header) = lines.next().ok_or_else(|| CycleError::TooShort {
+            file: file.to_string(),
+            rows: 0,
+        })?;
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        let find = |name: &str| cols.iter().position(|c| *c == name);
+        let missing = |name: &str| CycleError::MissingColumn {
+            file: file.to_string(),
+            column: name.to_string(),
+            found: header.to_string(),
+        };
+        let it = find("time_s").ok_or_else(|| missing("time_s"))?;
+        let iv = find("speed_kmh").ok_or_else(|| missing("speed_kmh"))?;
+        let ig = find("grade_pct");
+
+        let mut time_s = Vec::new();
+        let mut speed_mps = Vec::new();
+        let mut grade = Vec::new();
+        for (row, line) in lines {
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() < cols.len() {
+                return Err(CycleError::ShortRow {
+                    file: file.to_string(),
+                    row,
+                    found: fields.len(),
+                    expected: cols.len(),
+                });
+            }
+            let num = |idx: usize| -> Result<f64, CycleError> {
+                fields[idx]
+                    .parse::<f64>()
+                    .map_err(|_| CycleError::NotANumber {
+                        file: file.to_string(),
+                        row,
+                        column: cols[idx].to_string(),
+                        value: fields[idx].to_string(),
+                    })
+            };
+            let t = num(it)?;
+            let v = num(iv)?;
+            if !t.is_finite() {
+                return Err(CycleError::OutOfRange {
+                    file: file.to_string(),
+                    row,
+                    column: "time_s".into(),
+                    value: t,
+                    allowed: "finite seconds".into(),
+                });
+            }
+            if let Some(&prev) = time_s.last() {
+                if t <= prev {
+                    return Err(CycleError::NonIncreasingTime {
+                        file: file.to_string(),
+                        row,
+                        value: t,
+                        previous: prev,
+                    });
+                }
+            }
+            if !v.is_finite() || v < 0.0 {
+                return Err(CycleError::OutOfRange {
+                    file: file.to_string(),
+                    row,
+                    column: "speed_kmh".into(),
+                    value: v,
+                    allowed: "finite and >= 0 km/h".into(),
+                });
+            }
+            let g = match ig {
+                Some(idx) => {
+                    let g = num(idx)?;
+                    if !g.is_finite() || g.abs() > 100.0 {
+                        return Err(CycleError::OutOfRange {
+                            file: file.to_string(),
+                            row,
+                            column: "grade_pct".into(),
+                            value: g,
+                            allowed: "finite, -100..=100 %".into(),
+                        });
+                    }
+                    g / 100.0
+                }
+                None => 0.0,
+            };
+            time_s.push(t);
+            speed_mps.push(v / KMH_PER_MPS);
+            grade.push(g);
+        }
+        if time_s.len() < 2 {
+            return Err(CycleError::TooShort {
+                file: file.to_string(),
+                rows: time_s.len(),
+            });
+        }
+        // Time is relative to the first row.
+        let t0 = time_s[0];
+        for t in &mut time_s {
+            *t -= t0;
+        }
+        Ok(Self {
+            name: file.to_string(),
+            time_s,
+            speed_mps,
+            grade,
+        })
+    }
+
+    /// Where the cycle came from.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Time of the last row, s.
+    pub fn duration_s(&self) -> f64 {
+        self.time_s[self.time_s.len() - 1]
+    }
+
+    /// Breakpoint times, s.
+    pub fn time_s(&self) -> &[f64] {
+        &self.time_s
+    }
+
+    /// Breakpoint speeds, m/s.
+    pub fn speed_mps(&self) -> &[f64] {
+        &self.speed_mps
+    }
+
+    #[inline]
+    fn locate(&self, t: f64) -> (usize, f64) {
+        let ts = &self.time_s;
+        let n = ts.len();
+        if t <= ts[0] || t.is_nan() {
+            return (0, 0.0);
+        }
+        if t >= ts[n - 1] {
+            return (n - 2, 1.0);
+        }
+        let j = ts.partition_point(|&v| v <= t) - 1;
+        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+    }
+
+    /// Target speed at time t, m/s.
+    #[inline]
+    pub fn speed_at_mps(&self, t_s: f64) -> f64 {
+        let (j, f) = self.locate(t_s);
+        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+    }
+
+    /// Road grade at time t, rise over run (0.01 = 1 %).
+    #[inline]
+    pub fn grade_at(&self, t_s: f64) -> f64 {
+        let (j, f) = self.locate(t_s);
+        self.grade[j] + f * (self.grade[j + 1] - self.grade[j])
+    }
+
+    /// Distance of the target trace, m (trapezoidal over the rows).
+    pub fn distance_m(&self) -> f64 {
+        self.time_s
+            .windows(2)
+            .zip(self.speed_mps.windows(2))
+            .map(|(t, v)| (t[1] - t[0]) * 0.5 * (v[0] + v[1]))
+            .sum()
+    }
+
+    /// The part of the cycle between t0 and t1 (clamped to the cycle), re-timed to start at 0.
+    /// The end points are interpolated, so the slice reproduces the trace exactly.
+    pub fn slice(&self, t0_s: f64, t1_s: f64) -> Cycle {
+        let end = self.duration_s();
+        let a = t0_s.clamp(0.0, end);
+        let mut b = t1_s.clamp(0.0, end);
+        if b <= a {
+            b = (a + 1.0).min(end);
+        }
+        let a = a.min(b - f64::EPSILON * end.max(1.0));
+        let mut time_s = vec![0.0];
+        let mut speed_mps = vec![self.speed_at_mps(a)];
+        let mut grade = vec![self.grade_at(a)];
+        for i in 0..self.time_s.len() {
+            let t = self.time_s[i];
+            if t > a && t < b {
+                time_s.push(t - a);
+                speed_mps.push(self.speed_mps[i]);
+                grade.push(self.grade[i]);
+            }
+        }
+        time_s.push(b - a);
+        speed_mps.push(self.speed_at_mps(b));
+        grade.push(self.grade_at(b));
+        Cycle {
+            name: format!("{} [{a} s..{b} s]", self.name),
+            time_s,
+            speed_mps,
+            grade,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_ftp72_has_the_epa_distance_and_peak() {
+        let c = Cycle::builtin_ftp72();
+        assert_eq!(c.time_s().len(), 1370);
+        assert_eq!(c.duration_s(), 1369.0);
+        assert!(
+            (c.distance_m() / 1000.0 - 11.99).abs() < 0.01,
+            "{}",
+            c.distance_m()
+        );
+        let vmax = c.speed_mps().iter().cloned().fold(0.0, f64::max) * 3.6;
+        assert!((vmax - 91.25).abs() < 0.01);
+        assert!((c.speed_at_mps(240.0) * 3.6 - 91.25).abs() < 0.01);
+    }
+
+    #[test]
+    fn missing_speed_column_names_the_file_and_column() {
+        let e = Cycle::from_csv_str("time_s,v\n0,0\n1,1\n", "my.csv").unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("my.csv") && m.contains("speed_kmh"), "{m}");
+    }
+
+    #[test]
+    fn non_increasing_time_names_the_row() {
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,5\n1,6\n", "c.csv").unwrap_err();
+        assert!(
+            matches!(e, CycleError::NonIncreasingTime { row: 4, .. }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("row 4"));
+    }
+
+    #[test]
+    fn negative_and_non_finite_speed_are_refused_with_the_row() {
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,-2\n", "c.csv").unwrap_err();
+        assert!(e.to_string().contains("row 3") && e.to_string().contains("speed_kmh"));
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,NaN\n", "c.csv").unwrap_err();
+        assert!(matches!(e, CycleError::OutOfRange { row: 3, .. }), "{e}");
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,inf\n", "c.csv").unwrap_err();
+        assert!(matches!(e, CycleError::OutOfRange { row: 3, .. }), "{e}");
+    }
+
+    #[test]
+    fn optional_grade_column_is_read_in_percent() {
+        let c =
+            Cycle::from_csv_str("time_s,speed_kmh,grade_pct\n0,0,2\n10,36,4\n", "g.csv").unwrap();
+        assert!((c.grade_at(5.0) - 0.03).abs() < 1e-12);
+        assert!((c.speed_at_mps(5.0) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn slice_restarts_at_zero_and_keeps_the_trace() {
+        let c = Cycle::builtin_ftp72();
+        let s = c.slice(340.0, 400.0);
+        assert_eq!(s.duration_s(), 60.0);
+        for k in 0..600 {
+            let t = k as f64 * 0.1;
+            assert!((s.speed_at_mps(t) - c.speed_at_mps(340.0 + t)).abs() < 1e-12);
+        }
+    }
+}

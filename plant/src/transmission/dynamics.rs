@@ -1,0 +1,227 @@
+//! Transmission dynamics: element pressures, gearbox capacity and per-gear precomputation.
+//!
+//! Each friction element's apply pressure follows its TCU command through first-order fill
+//! dynamics capped by line pressure: dP_i/dt = (min(P_i,cmd, P_line) - P_i) / tau (tau_fill
+//! rising, tau_exhaust falling), P_i <= P_line. Element i holds T_i <= C_i max(P_i - Pkiss_i, 0)
+//! (capacity from [`super::FrictionElement`]); in gear g it must hold |N_i| T_in, so the torque
+//! the gearbox can carry at its input is
+//!     T_cap,g = min over engaged i of C_i(P_i) / |N_i|,
+//! and the element reaching that minimum is the one that slips first. Per gear the lever
+//! analysis ([`super::GearTrain::solve`]) gives the signed kinematic ratio w_in / w_out, N_i and
+//! the shaft inertias reflected to the input, sum_s J_s (w_s / w_in)^2; they are copied here into
+//! fixed arrays at start-up so that the step allocates nothing.
+
+use serde::Deserialize;
+use shm_schema::MAX_ELEMENTS;
+
+use super::GearTrain;
+use crate::config::{Check, ConfigError};
+use crate::mode_clutch::PressureFollower;
+
+/// Transmission dynamics parameters (`[transmission]` in plant.toml).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransmissionParams {
+    /// Gear engaged at start (its elements unpressurised), 1..=6, 0 neutral, -1 reverse.
+    pub initial_gear: i32,
+    /// Time constant of an element pressure rise, s.
+    pub fill_time_constant_s: f64,
+    /// Time constant of an element pressure fall, s.
+    pub exhaust_time_constant_s: f64,
+    /// Slip events kept with time and element; more are counted only.
+    pub slip_event_log_capacity: usize,
+}
+
+impl TransmissionParams {
+    pub(crate) fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let c = Check::new(file, "transmission");
+        c.positive("fill_time_constant_s", self.fill_time_constant_s)?;
+        c.positive("exhaust_time_constant_s", self.exhaust_time_constant_s)?;
+        c.within(
+            "slip_event_log_capacity",
+            self.slip_event_log_capacity as f64,
+            1.0,
+            1.0e6,
+        )
+    }
+}
+
+/// One gear, precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GearData {
+    /// Gear number (1.., -1 reverse).
+    pub number: i32,
+    /// Signed kinematic ratio w_in / w_out (negative in reverse).
+    pub ratio: f64,
+    /// Engaged element slots (first `n_engaged`).
+    pub engaged: [usize; MAX_ELEMENTS],
+    /// Number of engaged elements.
+    pub n_engaged: usize,
+    /// |N_i| per slot (0 when not engaged).
+    pub torque_ratio_abs: [f64; MAX_ELEMENTS],
+    /// Shaft inertia reflected to the input, kg m^2.
+    pub reflected_inertia_kgm2: f64,
+}
+
+impl GearData {
+    /// Whether slot i is engaged in this gear.
+    #[inline]
+    pub fn engages(&self, slot: usize) -> bool {
+        self.engaged[..self.n_engaged].contains(&slot)
+    }
+}
+
+/// Capacity per element slot (C_i, Pkiss_i).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ElementData {
+    /// C_i, N m per Pa.
+    pub capacity_nm_per_pa: f64,
+    /// Kiss-point pressure, Pa.
+    pub kiss_pressure_pa: f64,
+}
+
+impl ElementData {
+    /// C_i max(P - Pkiss, 0), N m.
+    #[inline]
+    pub fn capacity_nm(&self, pressure_pa: f64) -> f64 {
+        self.capacity_nm_per_pa * (pressure_pa - self.kiss_pressure_pa).max(0.0)
+    }
+}
+
+/// Most gears a chart may have here (forward + reverse).
+pub const MAX_GEARS: usize = 12;
+
+/// The transmission with everything per gear precomputed.
+#[derive(Debug, Clone)]
+pub struct Transmission {
+    /// Gears in chart order (first `n_gears`).
+    pub gears: [GearData; MAX_GEARS],
+    /// Number of gears.
+    pub n_gears: usize,
+    /// Element data per slot (first `n_elements`).
+    pub elements: [ElementData; MAX_ELEMENTS],
+    /// Number of elements.
+    pub n_elements: usize,
+    /// Element pressure follower.
+    pub follower: PressureFollower,
+    /// Initial gear.
+    pub initial_gear: i32,
+}
+
+/// Why the gear train cannot be used by the dynamic model.
+fn too_many(what: &str, n: usize, max: usize) -> ConfigError {
+    ConfigError::Invalid {
+        file: "gear_train.toml".into(),
+        key: what.into(),
+        value: n.to_string(),
+        allowed: format!("at most {max} (wire slots / gear table size)"),
+    }
+}
+
+impl Transmission {
+    /// Copies the lever-analysis results into fixed arrays.
+    pub fn new(gt: &GearTrain, p: &TransmissionParams, dt_s: f64) -> Result<Self, ConfigError> {
+        if gt.elements.len() > MAX_ELEMENTS {
+            return Err(too_many("element", gt.elements.len(), MAX_ELEMENTS));
+        }
+        if gt.gears.len() > MAX_GEARS {
+            return Err(too_many("gear", gt.gears.len(), MAX_GEARS));
+        }
+        let mut elements = [ElementData::default(); MAX_ELEMENTS];
+        for (i, e) in gt.elements.iter().enumerate() {
+            elements[i] = ElementData {
+                capacity_nm_per_pa: e.capacity_nm_per_pa,
+                kiss_pressure_pa: e.kiss_pressure_pa,
+            };
+        }
+        let blank = GearData {
+            number: 0,
+            ratio: 1.0,
+            engaged: [0; MAX_ELEMENTS],
+            n_engaged: 0,
+            torque_ratio_abs: [0.0; MAX_ELEMENTS],
+            reflected_inertia_kgm2: 0.0,
+        };
+        let mut gears = [blank; MAX_GEARS];
+        for (k, g) in gt.gears.iter().enumerate() {
+            let mut d = blank;
+            d.number = g.number;
+            d.ratio = g.output_torque_ratio;
+            d.reflected_inertia_kgm2 = g.reflected_inertia_kg_m2;
+            for (j, &i) in g.engaged.iter().enumerate().take(MAX_ELEMENTS) {
+                d.engaged[j] = i;
+                d.torque_ratio_abs[i] = g.torque_ratio[i].abs();
+            }
+            d.n_engaged = g.engaged.len().min(MAX_ELEMENTS);
+            gears[k] = d;
+        }
+        let t = Self {
+            gears,
+            n_gears: gt.gears.len(),
+            elements,
+            n_elements: gt.elements.len(),
+            follower: PressureFollower::new(
+                p.fill_time_constant_s,
+                p.exhaust_time_constant_s,
+                dt_s,
+            ),
+            initial_gear: p.initial_gear,
+        };
+        if p.initial_gear != 0 && t.gear(p.initial_gear).is_none() {
+            return Err(ConfigError::Invalid {
+                file: "plant.toml".into(),
+                key: "transmission.initial_gear".into(),
+                value: p.initial_gear.to_string(),
+                allowed: "0 (neutral) or a gear of the gear-train chart".into(),
+            });
+        }
+        Ok(t)
+    }
+
+    /// Gear data for a gear number, if the chart has it.
+    #[inline]
+    pub fn gear(&self, number: i32) -> Option<&GearData> {
+        self.gears[..self.n_gears]
+            .iter()
+            .find(|g| g.number == number)
+    }
+
+    /// Capacity at the input in gear `g` at the given pressures, N m, and the limiting slot.
+    #[inline]
+    pub fn capacity_nm(&self, g: &GearData, pressure_pa: &[f64; MAX_ELEMENTS]) -> (f64, usize) {
+        let mut cap = f64::INFINITY;
+        let mut slot = 0;
+        for &i in &g.engaged[..g.n_engaged] {
+            let n = g.torque_ratio_abs[i];
+            if n > 0.0 {
+                let c = self.elements[i].capacity_nm(pressure_pa[i]) / n;
+                if c < cap {
+                    cap = c;
+                    slot = i;
+                }
+            }
+        }
+        if cap.is_finite() {
+            (cap, slot)
+        } else {
+            (0.0, slot)
+        }
+    }
+
+    /// Element pressures after one step towards their commands, capped by line pressure.
+    #[inline]
+    pub fn step_pressures(
+        &self,
+        pressure_pa: &mut [f64; MAX_ELEMENTS],
+        cmd_pa: &[f64; MAX_ELEMENTS],
+        line_pa: f64,
+    ) {
+        for i in 0..MAX_ELEMENTS {
+            pressure_pa[i] = if i < self.n_elements {
+                self.follower.step(pressure_pa[i], cmd_pa[i], line_pa)
+            } else {
+                0.0
+            };
+        }
+    }
+}

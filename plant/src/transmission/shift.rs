@@ -1,0 +1,182 @@
+//! Gear shifts: fill, torque phase, inertia phase, locked.
+//!
+//! A change of the TCU's `gear_cmd` from gear a to gear b starts a shift. Off-going elements are
+//! those engaged in a but not in b, on-coming those engaged in b but not in a.
+//! - Fill: the on-coming elements fill towards their kiss point; the gearbox still runs at
+//!   ratio r_a with capacity T_cap,a. Ends when every on-coming element is above its kiss
+//!   pressure.
+//! - Torque phase: torque passes from the off-going to the on-coming element(s) at ratio r_a;
+//!   the path's capacity is T_cap,a, falling as the off-going pressure is released. Ends when
+//!   T_cap,a <= T_cap,b (the on-coming path can carry what the off-going one still could).
+//! - Inertia phase: the gearbox runs at ratio r_b with the on-coming element slipping at
+//!   capacity T_cap,b, so input speed moves towards r_b w_out. Ends when the slip crosses zero
+//!   and the torque fits (the drivetrain locks the coupling): gear b is engaged.
+//! Shifting to 0 opens the gearbox at once (neutral); shifting from neutral fills every element
+//! of the new gear. A new command during a shift restarts it from the gear still engaged.
+
+use shm_schema::{ShiftPhase, MAX_ELEMENTS};
+
+use super::dynamics::{GearData, Transmission};
+
+/// Shift state for one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShiftState {
+    /// Gear engaged (the off-going gear during a shift), 0 neutral.
+    pub gear: i32,
+    /// Gear being shifted to (equals `gear` when not shifting).
+    pub target: i32,
+    /// Phase.
+    pub phase: ShiftPhase,
+    /// Ratio of the last engaged gear (kept in neutral for the slip measure).
+    pub last_ratio: f64,
+    /// Reflected inertia of the last engaged gear, kg m^2.
+    pub last_inertia_kgm2: f64,
+}
+
+/// The gearbox coupling for one step, as the drivetrain sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GearboxCoupling {
+    /// Kinematic ratio w_in / w_out for this step.
+    pub ratio: f64,
+    /// Torque capacity at the input, N m.
+    pub capacity_nm: f64,
+    /// Transmission members reflected to the input, kg m^2.
+    pub reflected_inertia_kgm2: f64,
+    /// The gearbox should hold (in gear, not in a torque or inertia phase).
+    pub holding: bool,
+    /// Slot of the element that limits the capacity.
+    pub limiting_slot: usize,
+}
+
+impl ShiftState {
+    /// In `gear`, not shifting.
+    pub fn new(t: &Transmission, gear: i32) -> Self {
+        let (ratio, j) = t
+            .gear(gear)
+            .or_else(|| t.gear(1))
+            .map(|g| (g.ratio, g.reflected_inertia_kgm2))
+            .unwrap_or((1.0, 0.0));
+        Self {
+            gear,
+            target: gear,
+            phase: ShiftPhase::None,
+            last_ratio: ratio,
+            last_inertia_kgm2: j,
+        }
+    }
+}
+
+fn on_coming_filled(
+    t: &Transmission,
+    from: Option<&GearData>,
+    to: &GearData,
+    p: &[f64; MAX_ELEMENTS],
+) -> bool {
+    to.engaged[..to.n_engaged].iter().all(|&i| {
+        let already = from.is_some_and(|f| f.engages(i));
+        already || p[i] > t.elements[i].kiss_pressure_pa
+    })
+}
+
+/// The coupling the gearbox presents in the present state and pressures.
+#[inline]
+pub fn coupling(t: &Transmission, s: &ShiftState, p: &[f64; MAX_ELEMENTS]) -> GearboxCoupling {
+    let old = t.gear(s.gear);
+    let new = t.gear(s.target);
+    let neutral = GearboxCoupling {
+        ratio: s.last_ratio,
+        capacity_nm: 0.0,
+        reflected_inertia_kgm2: s.last_inertia_kgm2,
+        holding: false,
+        limiting_slot: 0,
+    };
+    let with = |g: &GearData, holding: bool| {
+        let (cap, slot) = t.capacity_nm(g, p);
+        GearboxCoupling {
+            ratio: g.ratio,
+            capacity_nm: cap,
+            reflected_inertia_kgm2: g.reflected_inertia_kgm2,
+            holding,
+            limiting_slot: slot,
+        }
+    };
+    match s.phase {
+        ShiftPhase::None | ShiftPhase::Fill => match old {
+            Some(g) => with(g, true),
+            None => neutral,
+        },
+        ShiftPhase::Torque => match old {
+            Some(g) => with(g, false),
+            None => neutral,
+        },
+        ShiftPhase::Inertia => match new {
+            Some(g) => with(g, false),
+            None => neutral,
+        },
+    }
+}
+
+/// What a shift-state update reports.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShiftEvents {
+    /// A shift between two gears completed.
+    pub completed: bool,
+    /// The phase changed.
+    pub phase_changed: bool,
+}
+
+/// Advances the shift state at the end of a step. `gearbox_locked` says whether the drivetrain
+/// has the gearbox coupling locked after the step.
+#[inline]
+pub fn update(
+    t: &Transmission,
+    s: &mut ShiftState,
+    gear_cmd: i32,
+    p: &[f64; MAX_ELEMENTS],
+    gearbox_locked: bool,
+) -> ShiftEvents {
+    let mut ev = ShiftEvents::default();
+    let valid = gear_cmd == 0 || t.gear(gear_cmd).is_some();
+    let before = s.phase;
+    if valid && gear_cmd != s.target {
+        // New command (or a change of mind): restart from the gear still engaged.
+        if gear_cmd == 0 {
+            if let Some(g) = t.gear(s.gear) {
+                s.last_ratio = g.ratio;
+                s.last_inertia_kgm2 = g.reflected_inertia_kgm2;
+            }
+            s.gear = 0;
+            s.target = 0;
+            s.phase = ShiftPhase::None;
+        } else if gear_cmd == s.gear {
+            s.target = gear_cmd;
+            s.phase = ShiftPhase::None;
+        } else {
+            s.target = gear_cmd;
+            s.phase = ShiftPhase::Fill;
+        }
+    }
+    if s.phase != ShiftPhase::None {
+        let old = t.gear(s.gear);
+        if let Some(new) = t.gear(s.target) {
+            if s.phase == ShiftPhase::Fill && on_coming_filled(t, old, new, p) {
+                s.phase = ShiftPhase::Torque;
+            }
+            if s.phase == ShiftPhase::Torque {
+                let cap_old = old.map(|g| t.capacity_nm(g, p).0).unwrap_or(0.0);
+                let cap_new = t.capacity_nm(new, p).0;
+                if cap_old <= cap_new {
+                    s.phase = ShiftPhase::Inertia;
+                }
+            } else if s.phase == ShiftPhase::Inertia && gearbox_locked {
+                ev.completed = s.gear != 0;
+                s.gear = s.target;
+                s.last_ratio = new.ratio;
+                s.last_inertia_kgm2 = new.reflected_inertia_kgm2;
+                s.phase = ShiftPhase::None;
+            }
+        }
+    }
+    ev.phase_changed = before != s.phase;
+    ev
+}
