@@ -492,3 +492,24 @@ fn unknown_and_missing_keys_are_parse_errors_naming_the_key() {
     .unwrap_err();
     assert!(e.to_string().contains("dcdc_efficiency"), "{e}");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(128))]
+
+    /// Whatever the history of commands, a held command settles within [cmd - Phys, cmd].
+    #[test]
+    fn any_command_history_settles_within_the_band(
+        currents in proptest::collection::vec(0.0f64..1.0, 1..16),
+    ) {
+        let p = params();
+        let phys = p.regulator.hysteresis_bar * BAR;
+        let tau = p.regulator_response.time_constant_s;
+        let mut h = Hydraulics::new(&p);
+        for &i in &currents {
+            let got = run(&mut h, &well_fed(i), 12.0 * tau);
+            let cmd = line_pressure_cmd_pa(&p, i);
+            proptest::prop_assert!(got <= cmd + 10.0, "{got} above {cmd}");
+            proptest::prop_assert!(got >= cmd - phys - 10.0, "{got} below {cmd} - Phys");
+        }
+    }
+}
