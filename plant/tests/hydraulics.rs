@@ -513,3 +513,14 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn new_system_is_drained_and_flow_limited() {
+    let p = params();
+    let out = Hydraulics::new(&p).output();
+    assert_eq!(out.line_pressure_pa, 0.0);
+    assert_eq!(out.line_pressure_cmd_pa, p.regulator.p_max_bar * BAR);
+    assert!(out.flow_limited);
+    assert_eq!(out.mop_power_w + out.eop_electric_power_w, 0.0);
+    assert_eq!(out.atf_temp_c, p.atf.temp_c);
+}

@@ -141,7 +141,10 @@ impl Hydraulics {
             cached_fraction: 0.0,
             out: HydraulicsOutput::default(),
         };
-        h.out = h.evaluate(&HydraulicsInput::default(), regulator.p_max_pa, false);
+        let rest = HydraulicsInput::default();
+        let p_cmd = h.command_pa(&rest);
+        let flow_limited = h.flow_pressure_pa(&rest) < p_cmd;
+        h.out = h.evaluate(&rest, p_cmd, flow_limited);
         h
     }
 
