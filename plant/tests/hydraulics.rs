@@ -524,3 +524,20 @@ fn new_system_is_drained_and_flow_limited() {
     assert_eq!(out.mop_power_w + out.eop_electric_power_w, 0.0);
     assert_eq!(out.atf_temp_c, p.atf.temp_c);
 }
+
+#[test]
+fn invalid_dt_leaves_the_state_unchanged() {
+    let p = params();
+    let mut h = Hydraulics::new(&p);
+    h.settle(&well_fed(0.6));
+    let before = h;
+    for dt in [0.0, -1e-3, f64::NAN, f64::INFINITY] {
+        h.step(&well_fed(0.1), dt);
+        assert_eq!(h.hysteresis_state_pa(), before.hysteresis_state_pa());
+        assert_eq!(
+            h.output().line_pressure_pa,
+            before.output().line_pressure_pa
+        );
+    }
+    assert_eq!(Hydraulics::new(&p), Hydraulics::new(&p));
+}

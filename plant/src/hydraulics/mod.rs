@@ -137,7 +137,8 @@ impl Hydraulics {
             demand,
             hysteresis_state_pa: regulator.p_max_pa,
             line_pressure_pa: 0.0,
-            cached_dt_s: f64::NAN,
+            // No valid dt is 0, so the first step computes the fraction.
+            cached_dt_s: 0.0,
             cached_fraction: 0.0,
             out: HydraulicsOutput::default(),
         };
@@ -163,10 +164,10 @@ impl Hydraulics {
     /// is) and returns the output at the end of the step. No allocation.
     pub fn step(&mut self, inp: &HydraulicsInput, dt_s: f64) -> HydraulicsOutput {
         let p_cmd = self.command_pa(inp);
-        self.hysteresis_state_pa = self.regulator.play(self.hysteresis_state_pa, p_cmd);
         let p_flow = self.flow_pressure_pa(inp);
-        let target = self.hysteresis_state_pa.min(p_flow);
         if dt_s > 0.0 && dt_s.is_finite() {
+            self.hysteresis_state_pa = self.regulator.play(self.hysteresis_state_pa, p_cmd);
+            let target = self.hysteresis_state_pa.min(p_flow);
             if dt_s != self.cached_dt_s {
                 self.cached_dt_s = dt_s;
                 self.cached_fraction = self.regulator.step_fraction(dt_s);
