@@ -10,6 +10,7 @@ pub mod compare;
 pub mod doctor;
 pub mod golden;
 pub mod map;
+pub mod ool;
 pub mod run;
 pub mod study;
 

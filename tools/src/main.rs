@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, run, study};
+use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, study};
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
 #[derive(Parser)]
@@ -35,6 +35,8 @@ enum Command {
     Doctor(doctor::Args),
     /// Check or regenerate the regression golden.
     Golden(golden::Args),
+    /// Derive the engine's optimal operating line from its BSFC map (controller calibration).
+    Ool(ool::Args),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::main(a),
         Command::Doctor(a) => doctor::main(a),
         Command::Golden(a) => golden::main(a),
+        Command::Ool(a) => ool::main(a),
     };
     match result {
         Ok(code) => code,

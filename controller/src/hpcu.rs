@@ -1,0 +1,523 @@
+//! Hybrid power control unit: mode selection, power split, regenerative braking and the
+//! EV -> HEV mode-change sequence (paper section 4.2).
+//!
+//! Demand. The driver's pedals give a wheel-torque demand
+//! T_w = a * T_w,full(v) - b * T_w,brake (a, b pedal positions 0..1; calibration `[pedal]`), the
+//! required power PWR_req = T_w * v / R_t, and the input-torque demand
+//! T_req = T_w / (r_g * r_fd) (r_g gear ratio, r_fd final drive, R_t tyre radius).
+//!
+//! Mode selection (paper Fig. 8). Start in EV. Couple the engine (HEV) when
+//! PWR_req > PWRset_HEV or v > Vset_HEV (or SOC below its floor), provided the input shaft turns
+//! fast enough for the engine to run on it; go back when both fall below their thresholds less a
+//! hysteresis. PWR_req < 0 selects regenerative braking (mode clutch open).
+//!
+//! HEV power split (paper section 4.2.2). On the optimal operating line T_OOL(w_e) from the BSFC
+//! map: if T_req <= T_OOL the engine runs on the line and the surplus (T_OOL - T_req) * w charges
+//! the battery, limited by a charging power that falls to zero as SOC rises from `soc_target` to
+//! `soc_max_charge` (the charge-sustaining band) and by the motor and battery limits; if
+//! T_req > T_OOL the motor assists with T_req - T_OOL within its and the battery's limits.
+//!
+//! Regenerative braking (paper section 4.2.3). The motor generates T_m = max(T_req * f(v), T_min)
+//! with T_min from the motor's generating limit and the battery's charge limit, f fading from 1
+//! to 0 at low speed; friction brakes take the rest: T_fb = (T_m - T_req) * r_g * r_fd >= 0.
+//!
+//! Mode change (paper section 2.1). The ISG cranks the engine and a PI speed loop on the ISG
+//! brings engine speed to input (motor) speed; after the slip stays within a tolerance the mode
+//! clutch pressure ramps from its kiss point to full; once the clutch is locked at full pressure
+//! the torque blends linearly from motor to engine. Leaving HEV blends back, opens the clutch and
+//! stops the engine. Timers count steps from `header.step`, never a clock.
+
+use shm_schema::{HpcuMode, ModeClutchState, PlantState, STEP_S};
+
+use crate::calibration::{Calibration, CalibrationError, Lookup1};
+
+const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
+const KMH_TO_MPS: f64 = 1.0 / 3.6;
+/// Speed below which power limits are not turned into torque limits (T = P / w would blow up);
+/// a numerical guard, not a physical parameter.
+const SPEED_FLOOR_RAD_S: f64 = 1.0;
+
+/// Where the engine coupling is in its sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coupling {
+    /// Clutch open, engine stopped.
+    Open,
+    /// ISG cranking and synchronising the engine to input speed.
+    Starting,
+    /// Mode clutch pressure ramp.
+    Engaging,
+    /// Clutch locked, torque moving from motor to engine.
+    BlendIn,
+    /// HEV power split in force.
+    Coupled,
+    /// Torque moving from engine back to motor.
+    BlendOut,
+    /// Clutch opening, engine fuel cut.
+    Releasing,
+}
+
+/// What the engine management is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EngineRequest {
+    /// Engine stopped (idle stop).
+    Off,
+    /// Being cranked; fuel on once above firing speed.
+    Start,
+    /// Running at the requested torque (fuel cut if the torque is not positive).
+    Run,
+}
+
+/// One step of HPCU outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HpcuOutput {
+    /// Mode reported on the wire.
+    pub mode: HpcuMode,
+    /// Coupling phase.
+    pub coupling: Coupling,
+    /// Traction motor torque at the input shaft, N m.
+    pub motor_torque_nm: f64,
+    /// Engine brake torque requested, N m.
+    pub engine_torque_nm: f64,
+    /// ISG torque at the crank, N m.
+    pub isg_torque_nm: f64,
+    /// Friction brake torque summed over the wheels, N m (>= 0).
+    pub friction_brake_torque_nm: f64,
+    /// Mode clutch pressure command, Pa.
+    pub mode_clutch_pressure_pa: f64,
+    /// Engine request to the EMS.
+    pub engine: EngineRequest,
+    /// Mode clutch engaged or engaging (the TCU's line-pressure map uses HEV).
+    pub clutch_engaged: bool,
+    /// Required vehicle power, W.
+    pub required_power_w: f64,
+}
+
+/// Calibration in SI, precomputed at start-up.
+#[derive(Debug, Clone)]
+struct Params {
+    ratios: [f64; 16],
+    gears: usize,
+    final_drive: f64,
+    tyre_radius_m: f64,
+    standstill_mps: f64,
+    full_accel: Lookup1,
+    full_brake_nm: f64,
+    ool: Lookup1,
+    pwr_on_w: f64,
+    pwr_off_w: f64,
+    v_on_mps: f64,
+    v_off_mps: f64,
+    dwell_steps: u64,
+    w_on_rad_s: f64,
+    w_off_rad_s: f64,
+    soc_min_ev: f64,
+    soc_hyst: f64,
+    soc_target: f64,
+    soc_max_charge: f64,
+    charge_max_w: f64,
+    assist_soc_min: f64,
+    batt_margin: f64,
+    regen_full_mps: f64,
+    regen_zero_mps: f64,
+    torque_rate_nm_s: f64,
+    isg_max_nm: f64,
+    isg_kp: f64,
+    isg_ki: f64,
+    sync_tol_rad_s: f64,
+    sync_hold_steps: u64,
+    crank_timeout_steps: u64,
+    clutch_kiss_pa: f64,
+    clutch_ramp_pa_s: f64,
+    clutch_full_pa: f64,
+    blend_in_steps: u64,
+    blend_out_steps: u64,
+    release_steps: u64,
+}
+
+fn steps(s: f64) -> u64 {
+    (s / STEP_S).round().max(0.0) as u64
+}
+
+/// The hybrid control unit.
+#[derive(Debug, Clone)]
+pub struct Hpcu {
+    p: Params,
+    coupling: Coupling,
+    phase_start: u64,
+    hev_since: u64,
+    sync_since: Option<u64>,
+    blend: f64,
+    blend_from: f64,
+    isg_integral: f64,
+    last_step: Option<u64>,
+    torque_cmd_nm: f64,
+    soc_low_latched: bool,
+    mode_changes: u64,
+    aborted_starts: u64,
+}
+
+impl Hpcu {
+    /// Builds the unit from a validated calibration.
+    pub fn new(cal: &Calibration) -> Result<Self, CalibrationError> {
+        let c = &cal.controller;
+        let f = "controller.toml";
+        let mut ratios = [0.0; 16];
+        for (i, r) in c.vehicle.gear_ratios.iter().enumerate().take(16) {
+            ratios[i] = *r;
+        }
+        let speed_mps: Vec<f64> = c.pedal.speed_kmh.iter().map(|v| v * KMH_TO_MPS).collect();
+        let full_accel = Lookup1::new(
+            f,
+            "pedal.speed_kmh",
+            &speed_mps,
+            "pedal.full_accel_wheel_torque_nm",
+            &c.pedal.full_accel_wheel_torque_nm,
+        )?;
+        let ool_w: Vec<f64> = cal.ool.speed_rpm.iter().map(|n| n * RPM_TO_RAD_S).collect();
+        let ool = Lookup1::new(
+            "engine_ool.toml",
+            "speed_rpm",
+            &ool_w,
+            "torque_nm",
+            &cal.ool.torque_nm,
+        )?;
+        let h = &c.hpcu;
+        let m = &c.mode_change;
+        let p = Params {
+            ratios,
+            gears: c.vehicle.gear_ratios.len().min(16),
+            final_drive: c.vehicle.final_drive_ratio,
+            tyre_radius_m: c.vehicle.tyre_radius_m,
+            standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
+            full_accel,
+            full_brake_nm: c.pedal.full_brake_wheel_torque_nm,
+            ool,
+            pwr_on_w: h.pwr_set_hev_kw * 1e3,
+            pwr_off_w: (h.pwr_set_hev_kw - h.pwr_hysteresis_kw) * 1e3,
+            v_on_mps: h.v_set_hev_kmh * KMH_TO_MPS,
+            v_off_mps: (h.v_set_hev_kmh - h.v_hysteresis_kmh) * KMH_TO_MPS,
+            dwell_steps: steps(h.min_mode_dwell_s),
+            w_on_rad_s: h.engine_on_min_input_speed_rpm * RPM_TO_RAD_S,
+            w_off_rad_s: h.engine_off_input_speed_rpm * RPM_TO_RAD_S,
+            soc_min_ev: h.soc_min_ev,
+            soc_hyst: h.soc_hysteresis,
+            soc_target: h.soc_target,
+            soc_max_charge: h.soc_max_charge,
+            charge_max_w: h.charge_power_max_kw * 1e3,
+            assist_soc_min: h.assist_soc_min,
+            batt_margin: h.battery_power_margin,
+            regen_full_mps: h.regen_full_speed_kmh * KMH_TO_MPS,
+            regen_zero_mps: h.regen_zero_speed_kmh * KMH_TO_MPS,
+            torque_rate_nm_s: h.torque_rate_limit_nm_per_s,
+            isg_max_nm: m.isg_max_torque_nm,
+            isg_kp: m.isg_speed_kp_nm_per_rad_s,
+            isg_ki: m.isg_speed_ki_nm_per_rad,
+            sync_tol_rad_s: m.sync_tolerance_rpm * RPM_TO_RAD_S,
+            sync_hold_steps: steps(m.sync_hold_s),
+            crank_timeout_steps: steps(m.crank_timeout_s),
+            clutch_kiss_pa: m.mode_clutch_kiss_bar * 1e5,
+            clutch_ramp_pa_s: m.mode_clutch_ramp_bar_per_s * 1e5,
+            clutch_full_pa: cal.line_pressure.p_max_pa(),
+            blend_in_steps: steps(m.blend_in_s).max(1),
+            blend_out_steps: steps(m.blend_out_s).max(1),
+            release_steps: steps(m.release_s),
+        };
+        Ok(Self {
+            p,
+            coupling: Coupling::Open,
+            phase_start: 0,
+            hev_since: 0,
+            sync_since: None,
+            blend: 0.0,
+            blend_from: 0.0,
+            isg_integral: 0.0,
+            last_step: None,
+            torque_cmd_nm: 0.0,
+            soc_low_latched: false,
+            mode_changes: 0,
+            aborted_starts: 0,
+        })
+    }
+
+    /// Completed EV -> HEV changes (clutch locked).
+    pub fn mode_changes(&self) -> u64 {
+        self.mode_changes
+    }
+
+    /// Engine starts abandoned because the engine did not synchronise in time.
+    pub fn aborted_starts(&self) -> u64 {
+        self.aborted_starts
+    }
+
+    /// Present coupling phase.
+    pub fn coupling(&self) -> Coupling {
+        self.coupling
+    }
+
+    /// Gear ratio used for torque conversion: the engaged gear, else the commanded one, else 1st.
+    fn ratio(&self, gear: i32, gear_cmd: i32) -> f64 {
+        let pick = |g: i32| {
+            (g >= 1 && (g as usize) <= self.p.gears).then(|| self.p.ratios[(g - 1) as usize])
+        };
+        pick(gear)
+            .or_else(|| pick(gear_cmd))
+            .unwrap_or(self.p.ratios[0])
+    }
+
+    fn enter(&mut self, c: Coupling, step: u64) {
+        self.coupling = c;
+        self.phase_start = step;
+    }
+
+    /// One update. `gear_cmd` is the TCU's gear command of the previous step. Never allocates.
+    pub fn update(&mut self, s: &PlantState, gear_cmd: i32) -> HpcuOutput {
+        let p = &self.p;
+        let step = s.header.step;
+        let dt = match self.last_step {
+            Some(k) if step > k => ((step - k) as f64 * STEP_S).min(1.0),
+            _ => STEP_S,
+        };
+        self.last_step = Some(step);
+
+        let v = s.vehicle_speed_mps.max(0.0);
+        let w_in = s.input_speed_rad_s;
+        let w_e = s.engine_speed_rad_s;
+        let r_total = self.ratio(s.gear, gear_cmd) * p.final_drive;
+        let accel = s.accel_pedal.clamp(0.0, 1.0);
+        let brake = s.brake_pedal.clamp(0.0, 1.0);
+        let wheel_demand_nm = accel * p.full_accel.eval(v) - brake * p.full_brake_nm;
+        let required_power_w = wheel_demand_nm * v / p.tyre_radius_m;
+        let t_req = wheel_demand_nm / r_total;
+
+        // Motor and battery limits at the input shaft.
+        let w_guard = w_in.abs().max(SPEED_FLOOR_RAD_S);
+        let t_m_max = s
+            .motor_max_torque_nm
+            .max(0.0)
+            .min(s.battery_max_discharge_w.max(0.0) * p.batt_margin / w_guard);
+        let t_m_min = s
+            .motor_min_torque_nm
+            .min(0.0)
+            .max(-s.battery_max_charge_w.max(0.0) * p.batt_margin / w_guard);
+
+        // Mode selection.
+        let braking = required_power_w < 0.0;
+        if s.soc < p.soc_min_ev {
+            self.soc_low_latched = true;
+        } else if s.soc > p.soc_min_ev + p.soc_hyst {
+            self.soc_low_latched = false;
+        }
+        let coupled_like = matches!(
+            self.coupling,
+            Coupling::Engaging | Coupling::BlendIn | Coupling::Coupled
+        );
+        let want_engine = if braking || v < p.standstill_mps {
+            false
+        } else if coupled_like {
+            let dwell = step.saturating_sub(self.hev_since) < p.dwell_steps;
+            w_in >= p.w_off_rad_s
+                && (dwell
+                    || required_power_w > p.pwr_off_w
+                    || v > p.v_off_mps
+                    || self.soc_low_latched)
+        } else {
+            w_in >= p.w_on_rad_s
+                && (required_power_w > p.pwr_on_w || v > p.v_on_mps || self.soc_low_latched)
+        };
+
+        // Coupling state machine.
+        let elapsed = step.saturating_sub(self.phase_start);
+        match self.coupling {
+            Coupling::Open => {
+                if want_engine {
+                    self.enter(Coupling::Starting, step);
+                    self.sync_since = None;
+                    self.isg_integral = 0.0;
+                }
+            }
+            Coupling::Starting => {
+                if !want_engine {
+                    self.enter(Coupling::Releasing, step);
+                } else if elapsed > p.crank_timeout_steps {
+                    self.aborted_starts += 1;
+                    self.enter(Coupling::Releasing, step);
+                } else if (w_in - w_e).abs() < p.sync_tol_rad_s {
+                    let since = *self.sync_since.get_or_insert(step);
+                    if step - since >= p.sync_hold_steps {
+                        self.enter(Coupling::Engaging, step);
+                        self.hev_since = step;
+                    }
+                } else {
+                    self.sync_since = None;
+                }
+            }
+            Coupling::Engaging => {
+                let ramp_pa = p.clutch_kiss_pa + p.clutch_ramp_pa_s * elapsed as f64 * STEP_S;
+                if !want_engine {
+                    self.enter(Coupling::Releasing, step);
+                } else if ramp_pa >= p.clutch_full_pa
+                    && ModeClutchState::from_u32(s.mode_clutch_state) == ModeClutchState::Locked
+                {
+                    self.enter(Coupling::BlendIn, step);
+                    self.mode_changes += 1;
+                    self.blend = 0.0;
+                }
+            }
+            Coupling::BlendIn => {
+                self.blend = (elapsed as f64 / p.blend_in_steps as f64).min(1.0);
+                if !want_engine {
+                    self.blend_from = self.blend;
+                    self.enter(Coupling::BlendOut, step);
+                } else if self.blend >= 1.0 {
+                    self.enter(Coupling::Coupled, step);
+                }
+            }
+            Coupling::Coupled => {
+                self.blend = 1.0;
+                if !want_engine {
+                    self.blend_from = 1.0;
+                    self.enter(Coupling::BlendOut, step);
+                }
+            }
+            Coupling::BlendOut => {
+                self.blend = (self.blend_from - elapsed as f64 / p.blend_out_steps as f64).max(0.0);
+                if self.blend <= 0.0 {
+                    self.enter(Coupling::Releasing, step);
+                }
+            }
+            Coupling::Releasing => {
+                self.blend = 0.0;
+                if elapsed >= p.release_steps {
+                    self.enter(Coupling::Open, step);
+                }
+            }
+        }
+        let p = &self.p;
+        let elapsed = step.saturating_sub(self.phase_start);
+
+        // Input-torque demand, slew-limited (the line pressure is set for the slewed torque).
+        let dmax = p.torque_rate_nm_s * dt;
+        let t_traction_target = if braking {
+            // Regenerative part only; friction brakes take the rest below.
+            let fade =
+                ((v - p.regen_zero_mps) / (p.regen_full_mps - p.regen_zero_mps)).clamp(0.0, 1.0);
+            (t_req * fade).max(t_m_min)
+        } else {
+            t_req
+        };
+        self.torque_cmd_nm += (t_traction_target - self.torque_cmd_nm).clamp(-dmax, dmax);
+        let t_cmd = self.torque_cmd_nm;
+
+        // Power split.
+        let (mut t_e, mut t_m) = (0.0, t_cmd);
+        if matches!(
+            self.coupling,
+            Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut
+        ) {
+            let t_e_split = self.split_engine_torque(s, t_cmd, w_in, t_m_min, t_m_max);
+            t_e = self.blend * t_e_split;
+            t_m = t_cmd - t_e;
+        }
+        t_m = t_m.clamp(t_m_min, t_m_max);
+        if t_m > t_m_max - 1e-9 && matches!(self.coupling, Coupling::Coupled) {
+            // Motor saturated: the engine covers what it can of the rest.
+            t_e = (t_cmd - t_m).clamp(0.0, s.engine_max_torque_nm.max(0.0));
+        }
+
+        // Friction brakes: the wheel demand the motor does not deliver (braking only).
+        let friction = if wheel_demand_nm < 0.0 {
+            ((t_m + t_e) * r_total - wheel_demand_nm).max(0.0)
+        } else {
+            0.0
+        };
+
+        // ISG speed loop during the start, clutch pressure per phase.
+        let mut isg = 0.0;
+        let (kiss_pa, ramp_pa_s, full_pa) =
+            (p.clutch_kiss_pa, p.clutch_ramp_pa_s, p.clutch_full_pa);
+        let clutch_pa = match self.coupling {
+            Coupling::Open | Coupling::Releasing => 0.0,
+            Coupling::Starting => {
+                isg = self.isg_speed_loop(w_in - w_e, dt);
+                0.0
+            }
+            Coupling::Engaging => {
+                isg = self.isg_speed_loop(w_in - w_e, dt);
+                (kiss_pa + ramp_pa_s * elapsed as f64 * STEP_S).min(full_pa)
+            }
+            Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => full_pa,
+        };
+
+        let engine = match self.coupling {
+            Coupling::Open | Coupling::Releasing => EngineRequest::Off,
+            Coupling::Starting | Coupling::Engaging => EngineRequest::Start,
+            Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => EngineRequest::Run,
+        };
+        let clutch_engaged = matches!(
+            self.coupling,
+            Coupling::Engaging | Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut
+        );
+        let mode = if clutch_engaged {
+            HpcuMode::Hev
+        } else if braking {
+            HpcuMode::Regen
+        } else {
+            HpcuMode::Ev
+        };
+        HpcuOutput {
+            mode,
+            coupling: self.coupling,
+            motor_torque_nm: t_m,
+            engine_torque_nm: t_e,
+            isg_torque_nm: isg,
+            friction_brake_torque_nm: friction,
+            mode_clutch_pressure_pa: clutch_pa,
+            engine,
+            clutch_engaged,
+            required_power_w,
+        }
+    }
+
+    /// Engine torque of the HEV split at input-torque demand `t_req` and engine speed `w`.
+    fn split_engine_torque(
+        &self,
+        s: &PlantState,
+        t_req: f64,
+        w: f64,
+        t_m_min: f64,
+        t_m_max: f64,
+    ) -> f64 {
+        let p = &self.p;
+        let t_e_max = s.engine_max_torque_nm.max(0.0);
+        if t_req <= 0.0 {
+            return 0.0;
+        }
+        let t_ool = p.ool.eval(w).min(t_e_max);
+        let w_guard = w.abs().max(SPEED_FLOOR_RAD_S);
+        if t_req <= t_ool {
+            // Surplus charges the battery within the SOC band and the motor's generating limit.
+            let band =
+                ((p.soc_max_charge - s.soc) / (p.soc_max_charge - p.soc_target)).clamp(0.0, 1.0);
+            let t_charge = (p.charge_max_w * band / w_guard).min(-t_m_min);
+            t_ool.min(t_req + t_charge)
+        } else {
+            // Motor assists beyond the line, unless SOC is too low; the engine covers the rest.
+            let assist = if s.soc > p.assist_soc_min {
+                (t_req - t_ool).min(t_m_max)
+            } else {
+                0.0
+            };
+            (t_req - assist).min(t_e_max)
+        }
+    }
+
+    fn isg_speed_loop(&mut self, err_rad_s: f64, dt: f64) -> f64 {
+        let p = &self.p;
+        let u = p.isg_kp * err_rad_s + self.isg_integral;
+        if u.abs() < p.isg_max_nm {
+            // Integrate only while unsaturated (anti-windup).
+            self.isg_integral += p.isg_ki * err_rad_s * dt;
+        }
+        u.clamp(-p.isg_max_nm, p.isg_max_nm)
+    }
+}

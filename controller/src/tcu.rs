@@ -1,0 +1,287 @@
+//! Transmission control unit: shift schedule and execution, line pressure, electric oil pump.
+//!
+//! Line pressure (paper sections 3.4, 5.3 and 5.4):
+//! - at standstill (v below `standstill_speed_kmh`, accelerator released): Pinit;
+//! - for `pmax_hold_s` (0.8 s [R]) from the start of every up- and downshift: Pmax, i.e. zero
+//!   LCSV current (normal-high solenoid);
+//! - otherwise the strategy: `existing` P = P_ex(|T_in|) (proportional to input torque whatever the
+//!   gear and mode) or `optimal` P = P_j,mode(|T_in|) (the map by gear j and mode; HEV while the mode
+//!   clutch is engaged or engaging).
+//!
+//! The input torque the pressure is chosen for is the commanded motor torque plus, with the mode
+//! clutch engaged, the engine and ISG torque through it: T_in = T_m + T_e + T_isg. In HEV the mode
+//! clutch carries T_e + T_isg alone, which exceeds |T_in| while the motor generates, so the map is
+//! entered with T_map = max(|T_in|, |T_e + T_isg|). The regulator follows its target first-order
+//! (time constant tau); to keep capacity ahead of a rising torque the target is set for
+//! T_map + tau * max(dT_map/dt, 0), the torque the command reaches one tau later.
+//!
+//! The target becomes LCSV current through the inverse VFS characteristic (vfs.rs).
+//!
+//! Shift execution: a shift starts by changing `gear_cmd`; the on-coming element(s) (engaged in
+//! the new gear, not in the old) are applied at Pmax (each element's pressure is capped by line
+//! pressure in the plant); the off-going element(s) stay applied while the plant reports the fill
+//! phase and are released from the torque phase on; elements common to both gears stay applied.
+//!
+//! EOP: on when the MOP's flow Q_MOP falls below `on_flow_ratio` x the demand Q_req, off above
+//! `off_flow_ratio` x Q_req (hysteresis); while on it runs at w = 2 pi k (Q_req - Q_MOP) / D
+//! (k = `flow_margin`, D displacement), clamped to its speed range.
+
+use shm_schema::{ControlCommand, PlantState, ShiftPhase, Strategy, MAX_ELEMENTS, STEP_S};
+
+use crate::calibration::{Calibration, CalibrationError};
+use crate::hpcu::HpcuOutput;
+use crate::line_pressure::LinePressureCalibration;
+use crate::shift_schedule::ShiftSchedule;
+use crate::vfs::InverseVfs;
+
+const KMH_TO_MPS: f64 = 1.0 / 3.6;
+const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
+
+/// TCU outputs of one step (the command fields it owns).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TcuOutput {
+    /// Gear to be in.
+    pub gear_cmd: i32,
+    /// Element pressure commands, Pa, in slot order.
+    pub element_pressure_pa: [f64; MAX_ELEMENTS],
+    /// LCSV current, A.
+    pub lcsv_current_a: f64,
+    /// Line pressure target, Pa.
+    pub line_pressure_target_pa: f64,
+    /// EOP speed command, rad/s.
+    pub eop_speed_rad_s: f64,
+    /// Input torque the line pressure was chosen for, N m.
+    pub input_torque_est_nm: f64,
+    /// Pmax held for a shift.
+    pub pmax_hold: bool,
+}
+
+/// The transmission control unit.
+#[derive(Debug, Clone)]
+pub struct Tcu {
+    lp: LinePressureCalibration,
+    schedule: ShiftSchedule,
+    vfs: InverseVfs,
+    strategy: Strategy,
+    gears: i32,
+    p_init_pa: f64,
+    p_max_pa: f64,
+    standstill_mps: f64,
+    pmax_hold_steps: u64,
+    min_shift_steps: u64,
+    lead_s: f64,
+    eop_d_m3_per_rev: f64,
+    eop_min_rad_s: f64,
+    eop_max_rad_s: f64,
+    eop_on_ratio: f64,
+    eop_off_ratio: f64,
+    eop_margin: f64,
+    // State.
+    gear_cmd: i32,
+    shift_start: Option<u64>,
+    shift_from: i32,
+    eop_on: bool,
+    last_t_map: f64,
+    last_step: Option<u64>,
+    upshifts: u64,
+    downshifts: u64,
+}
+
+impl Tcu {
+    /// Builds the unit from a validated calibration.
+    pub fn new(cal: &Calibration, strategy: Strategy) -> Result<Self, CalibrationError> {
+        let c = &cal.controller;
+        let f = "controller.toml";
+        let schedule = ShiftSchedule::new(&c.tcu.shift_schedule, f)?;
+        let vfs = InverseVfs::new(&c.tcu.lcsv, f)?;
+        let eop = &c.tcu.eop;
+        let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
+        Ok(Self {
+            lp: cal.line_pressure.clone(),
+            schedule,
+            vfs,
+            strategy,
+            gears: c.gear_count() as i32,
+            p_init_pa: cal.line_pressure.p_init_pa(),
+            p_max_pa: cal.line_pressure.p_max_pa(),
+            standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
+            pmax_hold_steps: steps(c.tcu.pmax_hold_s),
+            min_shift_steps: steps(c.tcu.min_shift_interval_s),
+            lead_s: c.tcu.lcsv.response_time_constant_s,
+            eop_d_m3_per_rev: eop.displacement_cc_per_rev * 1.0e-6,
+            eop_min_rad_s: eop.min_speed_rpm * RPM_TO_RAD_S,
+            eop_max_rad_s: eop.max_speed_rpm * RPM_TO_RAD_S,
+            eop_on_ratio: eop.on_flow_ratio,
+            eop_off_ratio: eop.off_flow_ratio,
+            eop_margin: eop.flow_margin,
+            gear_cmd: 1,
+            shift_start: None,
+            shift_from: 1,
+            eop_on: true,
+            last_t_map: 0.0,
+            last_step: None,
+            upshifts: 0,
+            downshifts: 0,
+        })
+    }
+
+    /// Gear commanded now.
+    pub fn gear_cmd(&self) -> i32 {
+        self.gear_cmd
+    }
+
+    /// Upshifts started.
+    pub fn upshifts(&self) -> u64 {
+        self.upshifts
+    }
+
+    /// Downshifts started.
+    pub fn downshifts(&self) -> u64 {
+        self.downshifts
+    }
+
+    /// Line-pressure strategy in force.
+    pub fn strategy(&self) -> Strategy {
+        self.strategy
+    }
+
+    /// One update, after the HPCU's. Never allocates.
+    pub fn update(&mut self, s: &PlantState, h: &HpcuOutput) -> TcuOutput {
+        let step = s.header.step;
+        let dt = match self.last_step {
+            Some(k) if step > k => (step - k) as f64 * STEP_S,
+            _ => STEP_S,
+        };
+        self.last_step = Some(step);
+        let v = s.vehicle_speed_mps.max(0.0);
+        let accel = s.accel_pedal.clamp(0.0, 1.0);
+
+        // Shift decision: one shift at a time, at least `min_shift_interval_s` apart.
+        let plant_phase = ShiftPhase::from_u32(s.shift_phase);
+        let shifting = s.gear != self.gear_cmd || plant_phase != ShiftPhase::None;
+        let since_shift = self
+            .shift_start
+            .map_or(u64::MAX, |k| step.saturating_sub(k));
+        if !shifting && since_shift >= self.min_shift_steps {
+            let want = self.schedule.desired(self.gear_cmd, v / KMH_TO_MPS, accel);
+            if want != self.gear_cmd && (1..=self.gears).contains(&want) {
+                if want > self.gear_cmd {
+                    self.upshifts += 1;
+                } else {
+                    self.downshifts += 1;
+                }
+                self.shift_from = self.gear_cmd;
+                self.gear_cmd = want;
+                self.shift_start = Some(step);
+            }
+        }
+        let since_shift = self
+            .shift_start
+            .map_or(u64::MAX, |k| step.saturating_sub(k));
+        let shifting = s.gear != self.gear_cmd || plant_phase != ShiftPhase::None;
+
+        // Element pressures.
+        let mut element = [0.0; MAX_ELEMENTS];
+        for &slot in self.lp.engaged_slots(self.gear_cmd) {
+            if slot < MAX_ELEMENTS {
+                element[slot] = self.p_max_pa;
+            }
+        }
+        if shifting && matches!(plant_phase, ShiftPhase::None | ShiftPhase::Fill) {
+            for &slot in self.lp.engaged_slots(self.shift_from) {
+                if slot < MAX_ELEMENTS {
+                    element[slot] = self.p_max_pa;
+                }
+            }
+        }
+
+        // Input torque the line pressure must hold.
+        let through_clutch = if h.clutch_engaged {
+            h.engine_torque_nm + h.isg_torque_nm
+        } else {
+            0.0
+        };
+        let t_in = h.motor_torque_nm + through_clutch;
+        let t_map = if h.clutch_engaged {
+            t_in.abs().max(through_clutch.abs())
+        } else {
+            t_in.abs()
+        };
+        let rate = ((t_map - self.last_t_map) / dt).max(0.0);
+        self.last_t_map = t_map;
+        let t_lookup = t_map + self.lead_s * rate;
+
+        let pmax_hold = since_shift < self.pmax_hold_steps;
+        let standstill = v < self.standstill_mps && accel <= 0.0;
+        let target = if pmax_hold {
+            self.p_max_pa
+        } else if standstill {
+            self.p_init_pa
+        } else {
+            match self.strategy {
+                Strategy::Existing => self.lp.existing_pa(t_lookup),
+                Strategy::Optimal => {
+                    let mut p = self
+                        .lp
+                        .optimal_pa(self.gear_cmd, h.clutch_engaged, t_lookup);
+                    if shifting && (1..=self.gears).contains(&s.gear) && s.gear != self.gear_cmd {
+                        p = p.max(self.lp.optimal_pa(s.gear, h.clutch_engaged, t_lookup));
+                    }
+                    p
+                }
+            }
+        };
+        let target = target.clamp(self.p_init_pa, self.p_max_pa);
+        let lcsv_current_a = if pmax_hold {
+            0.0
+        } else {
+            self.vfs.current_a(target)
+        };
+
+        // EOP with hysteresis on the MOP's share of the demand.
+        let demand = s.demand_flow_m3_s.max(0.0);
+        let mop = s.mop_flow_m3_s.max(0.0);
+        if mop < self.eop_on_ratio * demand {
+            self.eop_on = true;
+        } else if mop > self.eop_off_ratio * demand {
+            self.eop_on = false;
+        }
+        let eop_speed_rad_s = if self.eop_on {
+            let deficit = (self.eop_margin * demand - mop).max(0.0);
+            (std::f64::consts::TAU * deficit / self.eop_d_m3_per_rev)
+                .clamp(self.eop_min_rad_s, self.eop_max_rad_s)
+        } else {
+            0.0
+        };
+
+        TcuOutput {
+            gear_cmd: self.gear_cmd,
+            element_pressure_pa: element,
+            lcsv_current_a,
+            line_pressure_target_pa: target,
+            eop_speed_rad_s,
+            input_torque_est_nm: t_lookup,
+            pmax_hold,
+        }
+    }
+
+    /// Writes the TCU's fields into a command.
+    pub fn fill(out: &TcuOutput, cmd: &mut ControlCommand) {
+        cmd.gear_cmd = out.gear_cmd;
+        cmd.element_pressure_pa = out.element_pressure_pa;
+        cmd.lcsv_current_a = out.lcsv_current_a;
+        cmd.line_pressure_target_pa = out.line_pressure_target_pa;
+        cmd.eop_speed_rad_s = out.eop_speed_rad_s;
+        cmd.input_torque_est_nm = out.input_torque_est_nm;
+        if out.pmax_hold {
+            cmd.flags |= ControlCommand::FLAG_SHIFT_PMAX_HOLD;
+        }
+    }
+}
+
+impl Tcu {
+    /// Element slots engaged in `gear` (empty for an unknown gear).
+    pub fn engaged_slots(&self, gear: i32) -> &[usize] {
+        self.lp.engaged_slots(gear)
+    }
+}
