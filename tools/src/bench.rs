@@ -20,6 +20,8 @@ mod host;
 mod ipc;
 mod plot;
 
+pub use host::preemption_from;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
