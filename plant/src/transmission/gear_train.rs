@@ -146,6 +146,26 @@ pub struct GearConfig {
     pub engaged: Vec<String>,
 }
 
+/// Input-torque range over which the line-pressure map is tabulated.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapGridConfig {
+    /// Largest transmission input torque the map must cover, N m.
+    pub input_torque_max_nm: f64,
+    /// Spacing of the torque breakpoints, N m.
+    pub input_torque_step_nm: f64,
+}
+
+impl MapGridConfig {
+    /// Breakpoints `0, step, 2 step, ...` up to the first one at or above the maximum.
+    pub fn breakpoints_nm(&self) -> Vec<f64> {
+        let n = (self.input_torque_max_nm / self.input_torque_step_nm).ceil() as usize;
+        (0..=n)
+            .map(|i| i as f64 * self.input_torque_step_nm)
+            .collect()
+    }
+}
+
 /// The whole gear-train configuration file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -174,6 +194,8 @@ pub struct GearTrainConfig {
     /// Engagement chart, in order.
     #[serde(rename = "gear")]
     pub gears: Vec<GearConfig>,
+    /// Torque grid of the line-pressure map.
+    pub map: MapGridConfig,
     /// Where the configuration came from (file path), for error messages.
     #[serde(skip)]
     pub origin: String,
@@ -350,6 +372,25 @@ impl GearTrain {
                 "output_shaft".into(),
                 format!("\"{}\"", cfg.output_shaft),
                 "must differ from input_shaft",
+            ));
+        }
+
+        let m = &cfg.map;
+        if !(m.input_torque_max_nm.is_finite() && m.input_torque_max_nm > 0.0) {
+            return Err(ctx.invalid(
+                "map.input_torque_max_nm".into(),
+                m.input_torque_max_nm,
+                "must be finite and > 0 N m",
+            ));
+        }
+        if !(m.input_torque_step_nm.is_finite()
+            && m.input_torque_step_nm > 0.0
+            && m.input_torque_step_nm * 1000.0 >= m.input_torque_max_nm)
+        {
+            return Err(ctx.invalid(
+                "map.input_torque_step_nm".into(),
+                m.input_torque_step_nm,
+                "must be finite, > 0 and at least input_torque_max_nm / 1000",
             ));
         }
 
