@@ -318,7 +318,8 @@ pub fn step(inp: &ChainInput, s: &mut ChainState, dt_s: f64, tol: &ChainToleranc
 
     // Lock where slip crossed zero (or vanished) and the locked torque fits.
     for k in 0..BODIES {
-        if s.locked[k] {
+        // A coupling without capacity (open clutch, neutral) cannot lock, whatever the speeds.
+        if s.locked[k] || inp.capacity_nm[k] <= 0.0 {
             continue;
         }
         let slip1 = slip(&s.speed_rad_s, &inp.ratio, k);

@@ -183,7 +183,7 @@ impl Plant {
             k: 0,
             chain: ChainState {
                 speed_rad_s: [0.0; drivetrain::BODIES],
-                locked: [false, true, true],
+                locked: [false, p.transmission.initial_gear != 0, true],
                 direction: [0.0; drivetrain::BODIES],
             },
             driver_state: DriverState::default(),
@@ -207,6 +207,30 @@ impl Plant {
             .driver
             .step(&mut plant.driver_state, &plant.cycle, 0.0, 0.0, 0.0);
         Ok(plant)
+    }
+
+    /// Puts the vehicle in motion at `speed_mps` before the first step (coast-down tests, bench
+    /// starts): output speed set, input speed tied to it when the gearbox is locked, road
+    /// friction released, kinetic energy booked as the start value. Ignored after step 0.
+    pub fn set_vehicle_speed_mps(&mut self, speed_mps: f64) {
+        if self.k != 0 || !speed_mps.is_finite() {
+            return;
+        }
+        let w_out = self.vehicle.output_speed_rad_s(speed_mps);
+        self.chain.speed_rad_s[2] = w_out;
+        self.chain.locked[GROUND] = w_out == 0.0;
+        if self.chain.locked[GEARBOX] {
+            self.chain.speed_rad_s[1] = self.gearbox_ratio * w_out;
+        }
+        if self.chain.locked[MODE_CLUTCH] {
+            self.chain.speed_rad_s[0] = self.chain.speed_rad_s[1];
+        }
+        let ke = self.kinetic_energy_j();
+        self.totals.energy.kinetic_start_j = ke;
+        self.totals.energy.kinetic_end_j = ke;
+        let v = self.vehicle.speed_mps(self.chain.speed_rad_s[2]);
+        self.driver
+            .step(&mut self.driver_state, &self.cycle, 0.0, v, 0.0);
     }
 
     fn inertias(&self) -> [f64; drivetrain::BODIES] {
@@ -508,8 +532,12 @@ impl Plant {
             }
         }
         self.gear_slipping = gear_slipping;
+        // The mode clutch should hold once it has locked in HEV with its full apply pressure
+        // commanded (the command at or above the line pressure asked for); slipping while the
+        // HPCU still ramps it is engagement, not a slip event.
         let hev = HpcuMode::from_u32(c.hpcu_mode) == HpcuMode::Hev;
-        if !hev {
+        let fully_applied = c.mode_clutch_pressure_pa >= c.line_pressure_target_pa;
+        if !hev || !fully_applied {
             self.mode_clutch_held_in_hev = false;
         } else if self.chain.locked[MODE_CLUTCH] {
             self.mode_clutch_held_in_hev = true;
