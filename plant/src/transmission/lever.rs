@@ -123,11 +123,12 @@ pub fn solve(
         );
     let null: Vec<f64> = (0..n_shafts).map(|c| v_t[(null_idx, c)]).collect();
     let scale = null.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-    if !(null[input].abs() > RANK_TOLERANCE * scale) {
+    // Rows are finite (checked above), so the SVD yields finite values and `<=` is exact.
+    if null[input].abs() <= RANK_TOLERANCE * scale {
         return Err(LeverError::InputHeld);
     }
     let speed_ratio: Vec<f64> = null.iter().map(|v| v / null[input]).collect();
-    if !(speed_ratio[output].abs() > RANK_TOLERANCE * scale / null[input].abs()) {
+    if speed_ratio[output].abs() <= RANK_TOLERANCE * scale / null[input].abs() {
         return Err(LeverError::OutputHeld);
     }
 
