@@ -19,6 +19,8 @@ mod hist;
 mod host;
 mod ipc;
 mod plot;
+mod runs;
+mod step;
 
 pub use host::preemption_from;
 
@@ -59,6 +61,9 @@ pub struct Args {
     /// Final busy-wait before each timer release, us (the real-time loop's technique).
     #[arg(long, default_value_t = 150)]
     pub spin_us: u64,
+    /// Line-pressure strategy of the closed-loop parts: existing or optimal.
+    #[arg(long, default_value = "optimal")]
+    pub strategy: String,
     /// Echo side of the ping-pong (internal: the bench re-executes itself with it).
     #[arg(long, hide = true)]
     pub ipc_echo: Option<String>,
@@ -66,6 +71,10 @@ pub struct Args {
     #[arg(long, hide = true)]
     pub echo_core: Option<usize>,
 }
+
+/// Where in FTP-72 the real-time run starts, s: past the opening idle, into the first hill,
+/// so that the plant's step cost is that of driving.
+const REALTIME_T0_S: f64 = 20.0;
 
 const PARTS: [&str; 5] = ["host", "ipc", "step", "lockstep", "realtime"];
 
@@ -76,6 +85,7 @@ struct Budget {
     ipc_warmup: u64,
     ipc_rounds: u64,
     realtime_s: f64,
+    step_t1_s: Option<f64>,
 }
 
 impl Budget {
@@ -86,6 +96,7 @@ impl Budget {
                 ipc_warmup: 10_000,
                 ipc_rounds: 100_000,
                 realtime_s: duration.unwrap_or(5.0),
+                step_t1_s: Some(300.0),
             }
         } else {
             Self {
@@ -93,6 +104,7 @@ impl Budget {
                 ipc_warmup: 50_000,
                 ipc_rounds: 1_000_000,
                 realtime_s: duration.unwrap_or(60.0),
+                step_t1_s: None,
             }
         }
     }
@@ -106,6 +118,7 @@ struct Kept {
     hist: hdrhistogram::Histogram<u64>,
     start: Duration,
     duration: Duration,
+    plot: bool,
 }
 
 /// Runs the subcommand.
@@ -152,6 +165,12 @@ pub fn main(args: Args) -> Result<ExitCode> {
         w => WaitStrategy::parse(w)
             .ok_or_else(|| BadInput(format!("--wait '{w}': allowed auto, spin, yield, event")))?,
     };
+    let strategy = shm_schema::Strategy::parse(&args.strategy).ok_or_else(|| {
+        BadInput(format!(
+            "--strategy '{}': allowed existing, optimal",
+            args.strategy
+        ))
+    })?;
     let budget = Budget::new(args.quick, args.duration);
     let out = args
         .out
@@ -168,14 +187,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
 
     if parts.contains(&"host") {
         let info = host::info();
-        let core = if cores >= 2 { Some(cores - 1) } else { None };
+        // Core index 0 is where `hil run --pin` puts the plant server.
+        let core = Some(0);
         let start = t0.elapsed();
-        let tb = host::timer_baseline(
-            budget.timer_cycles,
-            1_000_000,
-            args.spin_us * 1_000,
-            core.and_then(|c| core_id(c)),
-        );
+        let tb = host::timer_baseline(budget.timer_cycles, 1_000_000, args.spin_us * 1_000, core);
         let s = tb.summary();
         let mut v = serde_json::to_value(&info)?;
         let m = v.as_object_mut().context("host info is an object")?;
@@ -191,6 +206,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
             hist: tb.late,
             start,
             duration: tb.elapsed,
+            plot: true,
         });
         kept.push(Kept {
             part: "host",
@@ -199,6 +215,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
             hist: tb.sleep_overshoot,
             start,
             duration: tb.elapsed,
+            plot: false,
         });
     }
 
@@ -230,6 +247,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
             json!(std::mem::size_of::<shm_schema::ControlCommand>()),
         );
         m.insert("round_trips_per_s".into(), json!(pp.round_trips_per_s));
+        m.insert("ping_core_id".into(), json!(pp.ping_core_id));
         m.insert("rtt".into(), serde_json::to_value(p)?);
         flat(&mut m, "rtt", &p);
         report.insert("ipc_limit".into(), Value::Object(m));
@@ -240,7 +258,235 @@ pub fn main(args: Args) -> Result<ExitCode> {
             hist: pp.rtt,
             start,
             duration: pp.elapsed,
+            plot: true,
         });
+    }
+
+    if parts.contains(&"step") {
+        let start = t0.elapsed();
+        let sc = step::step_cost("ftp72", budget.step_t1_s, strategy).context("step-cost part")?;
+        let mut m = Map::new();
+        m.insert("cycle".into(), json!("ftp72"));
+        m.insert("steps".into(), json!(sc.steps));
+        m.insert("strategy".into(), json!(strategy.as_str()));
+        m.insert(
+            "steps_per_s".into(),
+            json!(sc.steps as f64 / sc.elapsed.as_secs_f64().max(1e-9)),
+        );
+        for (key, h) in [
+            ("step", &sc.step),
+            ("plant", &sc.plant),
+            ("controller", &sc.controller),
+        ] {
+            let p = Percentiles::of(h);
+            m.insert(key.into(), serde_json::to_value(p)?);
+            flat(&mut m, key, &p);
+        }
+        report.insert("step_cost".into(), Value::Object(m));
+        for (tag, label, h) in [
+            ("step", "in-process step (plant + controller)", sc.step),
+            ("plant", "plant step", sc.plant),
+            ("controller", "controller update", sc.controller),
+        ] {
+            kept.push(Kept {
+                part: "step_cost",
+                tag,
+                label: label.into(),
+                hist: h,
+                start,
+                duration: sc.elapsed,
+                plot: tag == "step",
+            });
+        }
+    }
+
+    if parts.contains(&"lockstep") {
+        let start = t0.elapsed();
+        let dir = out.join("lockstep");
+        let r = runs::hil_run(
+            &exe,
+            &runs::RunRequest {
+                pacing: "lockstep",
+                strategy: strategy.as_str(),
+                wait: wait.as_str(),
+                t0_s: None,
+                duration_s: budget.step_t1_s,
+                dir: &dir,
+            },
+        )
+        .context("lockstep part")?;
+        let steps = r.num("steps").unwrap_or(0.0);
+        let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
+        let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
+        let mut m = Map::new();
+        m.insert("run_dir".into(), json!(dir.display().to_string()));
+        m.insert("steps".into(), json!(steps));
+        m.insert("wall_s".into(), json!(wall_s));
+        m.insert("steps_per_s".into(), json!(steps_per_s));
+        m.insert(
+            "wait".into(),
+            r.summary
+                .get("wait")
+                .cloned()
+                .unwrap_or(json!(wait.as_str())),
+        );
+        m.insert(
+            "trace_digest".into(),
+            r.summary
+                .get("trace_digest")
+                .cloned()
+                .unwrap_or(Value::Null),
+        );
+        // Per-step wall time against the sum of its parts measured above in this run.
+        let per_step_us = 1e6 / steps_per_s;
+        let rtt = report
+            .get("ipc_limit")
+            .and_then(|v| v.get("rtt_p50_us"))
+            .and_then(Value::as_f64);
+        let cost = report
+            .get("step_cost")
+            .and_then(|v| v.get("step_p50_us"))
+            .and_then(Value::as_f64);
+        m.insert("per_step_us".into(), json!(per_step_us));
+        match (rtt, cost) {
+            (Some(a), Some(b)) => {
+                m.insert("limit_per_step_us".into(), json!(a + b));
+                m.insert("ratio_to_limit".into(), json!(per_step_us / (a + b)));
+            }
+            _ => {
+                m.insert("limit_per_step_us".into(), Value::Null);
+                m.insert("ratio_to_limit".into(), Value::Null);
+            }
+        }
+        for (tag, key) in [
+            ("turnaround", "turnaround"),
+            ("plant_step", "plant_step"),
+            ("command_delivery", "command_delivery"),
+        ] {
+            if let Some(h) = r.hist(tag) {
+                let p = Percentiles::of(h);
+                m.insert(key.into(), serde_json::to_value(p)?);
+                flat(&mut m, key, &p);
+            }
+        }
+        report.insert("lockstep".into(), Value::Object(m));
+        for (tag, h) in r.hists {
+            if let Some(tag) = [
+                "turnaround",
+                "plant_step",
+                "command_delivery",
+                "tick_lateness",
+            ]
+            .into_iter()
+            .find(|t| *t == tag)
+            {
+                kept.push(Kept {
+                    part: "lockstep",
+                    tag,
+                    label: format!("lockstep {tag}"),
+                    plot: tag == "turnaround",
+                    hist: h,
+                    start,
+                    duration: r.elapsed,
+                });
+            }
+        }
+    }
+
+    if parts.contains(&"realtime") {
+        let start = t0.elapsed();
+        let dir = out.join("realtime");
+        let r = runs::hil_run(
+            &exe,
+            &runs::RunRequest {
+                pacing: "realtime",
+                strategy: strategy.as_str(),
+                wait: "auto",
+                t0_s: Some(REALTIME_T0_S),
+                duration_s: Some(budget.realtime_s),
+                dir: &dir,
+            },
+        )
+        .context("realtime part")?;
+        let steps = r.num("steps").unwrap_or(0.0);
+        let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
+        let (overruns, overruns_source) = r.overruns();
+        let mut m = Map::new();
+        m.insert("run_dir".into(), json!(dir.display().to_string()));
+        m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
+        m.insert("duration_s".into(), json!(budget.realtime_s));
+        m.insert("steps".into(), json!(steps));
+        m.insert("wall_s".into(), json!(wall_s));
+        m.insert("loop_rate_hz".into(), json!(steps / wall_s));
+        m.insert(
+            "wait".into(),
+            r.summary.get("wait").cloned().unwrap_or(json!("auto")),
+        );
+        m.insert(
+            "late_commands".into(),
+            r.summary
+                .get("late_commands")
+                .cloned()
+                .unwrap_or(Value::Null),
+        );
+        m.insert(
+            "stale_commands".into(),
+            r.summary
+                .get("stale_commands")
+                .cloned()
+                .unwrap_or(Value::Null),
+        );
+        m.insert(
+            "failsafe_steps".into(),
+            r.summary
+                .get("failsafe_steps")
+                .cloned()
+                .unwrap_or(Value::Null),
+        );
+        m.insert("overruns".into(), json!(overruns));
+        m.insert("overruns_source".into(), json!(overruns_source));
+        m.insert("longest_overrun_run".into(), json!(r.longest_overrun_run()));
+        m.insert(
+            "trace_digest".into(),
+            r.summary
+                .get("trace_digest")
+                .cloned()
+                .unwrap_or(Value::Null),
+        );
+        for (tag, key) in [
+            ("tick_lateness", "tick_lateness"),
+            ("turnaround", "turnaround"),
+            ("plant_step", "plant_step"),
+            ("command_delivery", "command_delivery"),
+        ] {
+            if let Some(h) = r.hist(tag) {
+                let p = Percentiles::of(h);
+                m.insert(key.into(), serde_json::to_value(p)?);
+                flat(&mut m, key, &p);
+            }
+        }
+        report.insert("realtime".into(), Value::Object(m));
+        for (tag, h) in r.hists {
+            if let Some(tag) = [
+                "turnaround",
+                "plant_step",
+                "command_delivery",
+                "tick_lateness",
+            ]
+            .into_iter()
+            .find(|t| *t == tag)
+            {
+                kept.push(Kept {
+                    part: "realtime",
+                    tag,
+                    label: format!("realtime {tag}"),
+                    plot: tag != "command_delivery",
+                    hist: h,
+                    start,
+                    duration: r.elapsed,
+                });
+            }
+        }
     }
 
     report.insert("wall_s".into(), json!(t0.elapsed().as_secs_f64()));
@@ -256,10 +502,6 @@ pub fn main(args: Args) -> Result<ExitCode> {
         println!("results in {}", out.display());
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn core_id(index: usize) -> Option<usize> {
-    core_affinity::get_core_ids()?.get(index).map(|c| c.id)
 }
 
 /// Adds `<prefix>_p50_us` .. `<prefix>_max_us` flat keys beside the nested object.
@@ -300,6 +542,7 @@ fn write_outputs(
     }
     let curves: Vec<plot::Curve> = kept
         .iter()
+        .filter(|k| k.plot)
         .map(|k| plot::Curve {
             label: k.label.clone(),
             hist: &k.hist,
@@ -318,34 +561,111 @@ fn write_outputs(
 
 fn render_table(report: &Map<String, Value>) -> String {
     let mut s = String::new();
-    let rows: [(&str, &str, &str); 2] = [
-        ("host", "timer", "timer lateness"),
-        ("ipc_limit", "rtt", "ipc RTT"),
+    let rows: [(&str, &[&str], &str); 13] = [
+        ("host", &["timer", "late"], "host timer lateness"),
+        (
+            "host",
+            &["timer", "sleep_overshoot"],
+            "host nanosleep overshoot",
+        ),
+        ("ipc_limit", &["rtt"], "ipc-limit RTT"),
+        ("step_cost", &["step"], "step-cost plant+controller"),
+        ("step_cost", &["plant"], "step-cost plant"),
+        ("step_cost", &["controller"], "step-cost controller"),
+        ("lockstep", &["turnaround"], "lockstep turnaround"),
+        ("lockstep", &["plant_step"], "lockstep plant step"),
+        ("realtime", &["tick_lateness"], "realtime tick lateness"),
+        ("realtime", &["turnaround"], "realtime turnaround"),
+        ("realtime", &["plant_step"], "realtime plant step"),
+        (
+            "realtime",
+            &["command_delivery"],
+            "realtime command delivery",
+        ),
+        ("realtime", &["none"], ""),
     ];
     s.push_str(&format!(
         "{:<28} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
         "figure (us)", "count", "p50", "p99", "p99.9", "p99.99", "max"
     ));
-    for (part, key, label) in rows {
-        let Some(p) = report.get(part) else { continue };
-        let v = if key == "timer" {
-            p.get("timer").and_then(|t| t.get("late"))
-        } else {
-            p.get(key)
+    for (part, path, label) in rows {
+        let Some(mut v) = report.get(part) else {
+            continue;
         };
-        if let Some(v) = v {
-            let f = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-            s.push_str(&format!(
-                "{:<28} {:>9} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2}\n",
-                label,
-                f("count"),
-                f("p50_us"),
-                f("p99_us"),
-                f("p99_9_us"),
-                f("p99_99_us"),
-                f("max_us")
-            ));
+        let mut found = true;
+        for k in path {
+            match v.get(*k) {
+                Some(x) => v = x,
+                None => found = false,
+            }
         }
+        if !found {
+            continue;
+        }
+        let f = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+        s.push_str(&format!(
+            "{:<28} {:>9} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2}\n",
+            label,
+            f("count"),
+            f("p50_us"),
+            f("p99_us"),
+            f("p99_9_us"),
+            f("p99_99_us"),
+            f("max_us")
+        ));
+    }
+    let get = |part: &str, key: &str| report.get(part).and_then(|p| p.get(key)).cloned();
+    let show = |v: Option<Value>| match v {
+        Some(Value::Number(n)) => match n.as_f64() {
+            Some(x) if n.is_f64() => format!("{x:.3}"),
+            _ => n.to_string(),
+        },
+        Some(Value::Null) | None => "n/a".into(),
+        Some(Value::String(t)) => t,
+        Some(v) => v.to_string(),
+    };
+    if let Some(h) = report.get("host") {
+        s.push_str(&format!(
+            "host: {} cores, kernel {}, {}, sched_rt_runtime_us {}, timer slack {} ns; timer wake-ups > 1 period late: {}\n",
+            show(h.get("cores").cloned()),
+            h.get("kernel").and_then(Value::as_str).unwrap_or("?"),
+            h.get("preemption").and_then(Value::as_str).unwrap_or("?"),
+            show(h.get("sched_rt_runtime_us").cloned()),
+            show(h.get("timer_slack_ns").cloned()),
+            show(h.get("timer_late_over_period").cloned()),
+        ));
+    }
+    if report.contains_key("ipc_limit") {
+        s.push_str(&format!(
+            "ipc-limit: wait {}, {} round trips/s\n",
+            show(get("ipc_limit", "wait")),
+            show(get("ipc_limit", "round_trips_per_s"))
+        ));
+    }
+    if report.contains_key("lockstep") {
+        s.push_str(&format!(
+            "lockstep: {} steps in {} s = {} steps/s; {} us/step against limit {} us (RTT p50 + step p50): ratio {} (goal <= 1.3)\n",
+            show(get("lockstep", "steps")),
+            show(get("lockstep", "wall_s")),
+            show(get("lockstep", "steps_per_s")),
+            show(get("lockstep", "per_step_us")),
+            show(get("lockstep", "limit_per_step_us")),
+            show(get("lockstep", "ratio_to_limit")),
+        ));
+    }
+    if report.contains_key("realtime") {
+        s.push_str(&format!(
+            "realtime: {} steps in {} s = {} Hz; late commands {}, overruns {} ({}), longest overrun run {}; goals: overruns <= timer late-over-period {}, turnaround p99 {} us < 100\n",
+            show(get("realtime", "steps")),
+            show(get("realtime", "wall_s")),
+            show(get("realtime", "loop_rate_hz")),
+            show(get("realtime", "late_commands")),
+            show(get("realtime", "overruns")),
+            get("realtime", "overruns_source").and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
+            show(get("realtime", "longest_overrun_run")),
+            show(get("host", "timer_late_over_period")),
+            show(get("realtime", "turnaround_p99_us")),
+        ));
     }
     s
 }

@@ -117,11 +117,66 @@ pub fn write_hlog(path: &Path, comment: &str, started: SystemTime, hists: &[Tagg
     Ok(())
 }
 
+/// Reads every tagged histogram of an HdrHistogram interval log (V2 or V2 deflate encoding),
+/// in file order. Untagged intervals get the tag "".
+pub fn read_hlog(path: &Path) -> Result<Vec<(String, Histogram<u64>)>> {
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    let mut de = Deserializer::new();
+    for (i, entry) in IntervalLogIterator::new(&bytes).enumerate() {
+        let entry = entry
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(|| {
+                format!(
+                    "{}: entry {} is not a valid interval log line",
+                    path.display(),
+                    i + 1
+                )
+            })?;
+        if let LogEntry::Interval(ih) = entry {
+            let tag = ih.tag().map(|t| t.as_str().to_string()).unwrap_or_default();
+            let raw = base64_decode(ih.encoded_histogram()).with_context(|| {
+                format!("{}: histogram '{tag}' is not valid base64", path.display())
+            })?;
+            let h: Histogram<u64> = de
+                .deserialize(&mut raw.as_slice())
+                .map_err(|e| anyhow::anyhow!("{e:?}"))
+                .with_context(|| {
+                    format!("{}: histogram '{tag}' does not decode", path.display())
+                })?;
+            out.push((tag, h));
+        }
+    }
+    Ok(out)
+}
+
+/// Standard base64 (RFC 4648, with or without padding).
+fn base64_decode(s: &str) -> Result<Vec<u8>> {
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = Vec::with_capacity(s.len() * 3 / 4);
+    let mut acc = 0u32;
+    let mut bits = 0;
+    for c in s.bytes().filter(|c| *c != b'=') {
+        let v = T
+            .iter()
+            .position(|t| *t == c)
+            .ok_or_else(|| anyhow::anyhow!("byte {c:#04x} is not base64"))? as u32;
+        acc = (acc << 6) | v;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
-    use hdrhistogram::serialization::Deserializer;
 
     #[test]
     fn percentiles_are_reported_in_microseconds() {
@@ -175,36 +230,12 @@ mod tests {
             ],
         )
         .unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        let mut seen = Vec::new();
-        for e in IntervalLogIterator::new(&bytes) {
-            if let Ok(LogEntry::Interval(ih)) = e {
-                let raw = base64_decode(ih.encoded_histogram());
-                let h: Histogram<u64> = Deserializer::new()
-                    .deserialize(&mut raw.as_slice())
-                    .unwrap();
-                seen.push((ih.tag().map(|t| t.as_str().to_string()), h.len()));
-            }
-        }
-        assert_eq!(seen, vec![(Some("a".into()), 1), (Some("b".into()), 2)]);
+        let seen: Vec<(String, u64)> = read_hlog(&path)
+            .unwrap()
+            .into_iter()
+            .map(|(t, h)| (t, h.len()))
+            .collect();
+        assert_eq!(seen, vec![("a".into(), 1), ("b".into(), 2)]);
         std::fs::remove_dir_all(&dir).ok();
-    }
-
-    fn base64_decode(s: &str) -> Vec<u8> {
-        const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-        let mut out = Vec::new();
-        let mut acc = 0u32;
-        let mut bits = 0;
-        for c in s.bytes().filter(|c| *c != b'=') {
-            let v = T.iter().position(|t| *t == c).unwrap() as u32;
-            acc = (acc << 6) | v;
-            bits += 6;
-            if bits >= 8 {
-                bits -= 8;
-                out.push((acc >> bits) as u8);
-                acc &= (1 << bits) - 1;
-            }
-        }
-        out
     }
 }

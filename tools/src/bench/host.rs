@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
+use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_until_ns};
+
 use super::hist::{self, Percentiles};
 
 /// Static facts about the host that bound every real-time figure.
@@ -125,41 +127,6 @@ pub fn info() -> HostInfo {
     }
 }
 
-/// CLOCK_MONOTONIC in ns.
-#[inline]
-pub fn mono_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: ts is a valid timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Sleeps until the absolute CLOCK_MONOTONIC time `t_ns` (retrying after signals).
-#[inline]
-pub fn sleep_until_ns(t_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
-    };
-    loop {
-        // SAFETY: ts is valid; a null remainder is allowed with TIMER_ABSTIME.
-        let r = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if r != libc::EINTR {
-            return;
-        }
-    }
-}
-
 /// Result of the timer baseline.
 pub struct TimerBaseline {
     /// Lateness after the final spin against the nominal release, ns.
@@ -174,7 +141,7 @@ pub struct TimerBaseline {
     pub spin_ns: u64,
     /// Timer slack the loop ran with, ns (None if it could not be set).
     pub slack_ns: Option<u64>,
-    /// Core the loop was pinned to, if any.
+    /// Core id the loop was pinned to, if any.
     pub core: Option<usize>,
     /// Wall time of the measurement.
     pub elapsed: Duration,
@@ -215,7 +182,9 @@ impl TimerBaseline {
 }
 
 /// Runs `cycles` cycles of the 1 kHz timer loop on a fresh thread (so that the lowered timer
-/// slack and the pinning do not leak into the caller), pinned to `core` when given.
+/// slack and the pinning do not leak into the caller), pinned to the `core`-th allowed core
+/// when given. The sleep and the spin are shm-transport's clock primitives, as in the plant
+/// server's real-time loop; the two halves are timed apart here to record the raw overshoot.
 pub fn timer_baseline(
     cycles: u64,
     period_ns: u64,
@@ -223,26 +192,23 @@ pub fn timer_baseline(
     core: Option<usize>,
 ) -> TimerBaseline {
     let run = move || {
-        let pinned = core.and_then(|c| {
-            core_affinity::set_for_current(core_affinity::CoreId { id: c }).then_some(c)
-        });
-        // SAFETY: PR_SET_TIMERSLACK with a plain integer argument affects only this thread.
-        let slack_ok = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1, 0, 0, 0) } == 0;
+        let pinned = core.and_then(|c| shm_transport::rt::pin_to_core(c).ok());
+        let slack_ok = set_timer_slack_ns(1);
         let mut late = hist::new_ns();
         let mut overshoot = hist::new_ns();
         let mut over = 0u64;
         let t0 = Instant::now();
         // Start on a period boundary two periods ahead so the first cycle is a normal one.
-        let start = (mono_ns() / period_ns + 2) * period_ns;
+        let start = (now_ns() / period_ns + 2) * period_ns;
         for k in 0..cycles {
             let release = start + k * period_ns;
             let target = release.saturating_sub(spin_ns);
-            sleep_until_ns(target);
-            let woke = mono_ns();
+            sleep_until_ns(target, || false);
+            let woke = now_ns();
             let mut now = woke;
             while now < release {
                 std::hint::spin_loop();
-                now = mono_ns();
+                now = now_ns();
             }
             let l = now - release;
             hist::record(&mut late, l);
