@@ -1,12 +1,665 @@
-//! `hil run`.
+//! `hil run`: the plant and the controller in closed loop over a drive cycle.
+//!
+//! Over shared memory (the default) it spawns `hil-plant` and `hil-controller` (found next to
+//! this executable) as children in their own process group, waits for them to connect, shows
+//! progress, forwards SIGINT/SIGTERM to the plant (which then writes its summary and trace and
+//! stops; the controller exits when the plant is gone), reaps both and reports the plant's
+//! summary. In process, [`run_in_process`] drives the same [`PlantRunner`] and
+//! [`controller::Controller`] on the same step contract, so that the trace digest equals the
+//! shared-memory lockstep digest.
 
-use std::process::ExitCode;
+use std::io::{BufRead, BufReader, IsTerminal};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use controller::{Calibration, Controller};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use plant::output::{self, LatencyHistogram, TraceWriter};
+use plant::runner::{RunInfo, RunSummary, RunnerInputs, RunnerSetup};
+use shm_schema::{ServiceNames, Strategy, STEP_NS};
+use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_then_spin_until_ns};
+use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
+
+use crate::BadInput;
+
+/// Exit code of a child interrupted by SIGINT/SIGTERM (it wrote its summary).
+const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options of `hil run`.
-#[derive(clap::Args)]
-pub struct Args {}
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// shm (two processes over iceoryx2) or in-process.
+    #[arg(long, default_value = "shm")]
+    pub transport: String,
+    /// Drive cycle: `ftp72` or a CSV path (time_s,speed_kmh).
+    #[arg(long, default_value = "ftp72")]
+    pub cycle: String,
+    /// Line-pressure strategy: existing or optimal.
+    #[arg(long, default_value = "existing")]
+    pub strategy: String,
+    /// lockstep (deterministic, as fast as possible) or realtime (1 ms absolute deadlines).
+    #[arg(long, default_value = "lockstep")]
+    pub pacing: String,
+    /// Slice length from --t0, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Slice start, s.
+    #[arg(long)]
+    pub t0: Option<f64>,
+    /// Slice end, s.
+    #[arg(long)]
+    pub t1: Option<f64>,
+    /// Keep every N-th step in trace.csv (1 = full 1 kHz, 0 = no trace).
+    #[arg(long, default_value_t = 100)]
+    pub trace_decimation: u64,
+    /// Run directory (default runs/<run-id>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run id (default run-<UTC date and time>-<pid>); namespaces the iceoryx2 services.
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// spin, yield, event or auto (event in realtime, spin when pinned to distinct cores,
+    /// otherwise yield).
+    #[arg(long, default_value = "auto")]
+    pub wait: String,
+    /// Pin the plant and the controller (distinct cores when there are two or more).
+    #[arg(long)]
+    pub pin: bool,
+    /// No good command within this many ms sends the plant fail-safe.
+    #[arg(long, default_value_t = 100)]
+    pub watchdog_ms: u64,
+    /// Request SCHED_FIFO at this priority for both processes (used when permitted).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// mlockall in both processes (used when permitted).
+    #[arg(long)]
+    pub mlock: bool,
+    /// Plant configuration folder or plant.toml (default: built in).
+    #[arg(long)]
+    pub plant_config: Option<PathBuf>,
+    /// Controller calibration folder (default: built in).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Runner configuration, the SOC correction (default: built in).
+    #[arg(long)]
+    pub runner_config: Option<PathBuf>,
+    /// Print the summary object as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Extra argument for hil-controller (repeatable; fault injection in tests).
+    #[arg(long, hide = true, allow_hyphen_values = true)]
+    pub controller_arg: Vec<String>,
+}
+
+/// A resolved run request, for the command line and for other tools (compare, golden).
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Cycle and configuration inputs.
+    pub inputs: RunnerInputs,
+    /// Line-pressure strategy.
+    pub strategy: Strategy,
+    /// Real-time pacing (false: lockstep).
+    pub realtime: bool,
+    /// Controller calibration folder (None: built in).
+    pub calibration: Option<PathBuf>,
+    /// Run id.
+    pub run_id: String,
+    /// Run directory; None writes nothing (in process only).
+    pub out: Option<PathBuf>,
+    /// Trace decimation (1 = full rate, 0 = none).
+    pub trace_decimation: u64,
+    /// Watchdog, ms.
+    pub watchdog_ms: u64,
+    /// Show a progress bar on stderr when it is a terminal.
+    pub progress: bool,
+}
+
+impl RunSpec {
+    /// The built-in configuration over `cycle` (`ftp72` or a path), lockstep, no files.
+    pub fn new(cycle: &str, strategy: Strategy) -> Self {
+        Self {
+            inputs: RunnerInputs {
+                cycle: cycle.to_string(),
+                ..RunnerInputs::default()
+            },
+            strategy,
+            realtime: false,
+            calibration: None,
+            run_id: default_run_id(),
+            out: None,
+            trace_decimation: 0,
+            watchdog_ms: 100,
+            progress: false,
+        }
+    }
+}
+
+/// An in-process run's results: the summary and one digest per simulated second.
+#[derive(Debug, Clone)]
+pub struct InProcessRun {
+    /// The summary (as summary.json).
+    pub summary: RunSummary,
+    /// xxh3-64 of each simulated second's trace rows.
+    pub second_digests: Vec<u64>,
+}
+
+/// Runs plant and controller in this process on the step contract and returns the summary.
+pub fn run_in_process(spec: &RunSpec) -> anyhow::Result<RunSummary> {
+    Ok(run_in_process_detailed(spec)?.summary)
+}
+
+/// As [`run_in_process`], also returning the per-second digests.
+pub fn run_in_process_detailed(spec: &RunSpec) -> anyhow::Result<InProcessRun> {
+    let tag = ServiceNames::run_tag(&spec.run_id);
+    let watchdog_steps = (spec.watchdog_ms * 1_000_000 / STEP_NS).max(1);
+    let RunnerSetup {
+        mut runner,
+        soc,
+        t0_s,
+        t1_s,
+    } = RunnerSetup::build(&spec.inputs, tag, watchdog_steps)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let cal = match &spec.calibration {
+        Some(d) => Calibration::load(d),
+        None => Calibration::builtin(),
+    }
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let mut ctrl = Controller::try_new(cal, spec.strategy)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let mut writer = match &spec.out {
+        Some(dir) => {
+            output::create_run_dir(dir)?;
+            Some(TraceWriter::start(
+                &dir.join("trace.csv"),
+                spec.trace_decimation,
+            )?)
+        }
+        None => None,
+    };
+    let total = runner.total_steps();
+    let bar = progress_bar(spec.progress, total);
+    let mut step_exec = LatencyHistogram::new("plant_and_controller_step");
+    let mut lateness = LatencyHistogram::new("tick_lateness");
+    if spec.realtime && !set_timer_slack_ns(1) {
+        eprintln!("hil run: PR_SET_TIMERSLACK refused");
+    }
+    let mut exit_reason = "completed".to_string();
+    let mut exit_detail = String::new();
+    let t_start = now_ns();
+    let tick0 = t_start + 2 * STEP_NS;
+    while !runner.done() {
+        let k = runner.step_index();
+        if let Some(sig) = termination_signal() {
+            exit_reason = format!("interrupted:{}", signal_name(sig));
+            exit_detail = format!("{} received at step {k}", signal_name(sig));
+            break;
+        }
+        if spec.realtime {
+            let deadline = tick0 + k * STEP_NS;
+            sleep_then_spin_until_ns(deadline, 150_000, || termination_signal().is_some());
+            lateness.record(now_ns().saturating_sub(deadline));
+        }
+        let t0 = if spec.realtime { now_ns() } else { 0 };
+        let state = runner.state();
+        let cmd = ctrl.update(&state);
+        let row = runner.apply(Some(&cmd));
+        if let Some(w) = writer.as_mut() {
+            w.offer(k, &row);
+        }
+        if spec.realtime {
+            step_exec.record(now_ns() - t0);
+        }
+        if k % 4096 == 0 {
+            if let Some(b) = &bar {
+                b.set_position(k);
+            }
+        }
+    }
+    let wall_s = (now_ns() - t_start) as f64 / 1e9;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let mut info = RunInfo {
+        run_id: spec.run_id.clone(),
+        strategy: spec.strategy.as_str().into(),
+        pacing: if spec.realtime { "realtime" } else { "lockstep" }.into(),
+        transport: "in-process".into(),
+        wait: "none".into(),
+        cycle: spec.inputs.cycle.clone(),
+        t0_s,
+        t1_s,
+        wall_s,
+        exit_reason,
+        exit_detail,
+        trace_decimation: if spec.out.is_some() {
+            spec.trace_decimation
+        } else {
+            0
+        },
+        ..RunInfo::default()
+    };
+    if let Some(w) = writer {
+        let stats = w.finish()?;
+        info.trace_rows_written = stats.written;
+        info.trace_rows_dropped = stats.dropped;
+    }
+    let hists = [&step_exec, &lateness];
+    for h in hists {
+        if !h.hist.is_empty() {
+            info.latency.insert(h.name.to_string(), h.figures());
+        }
+    }
+    let summary = match &spec.out {
+        Some(dir) => output::write_run_outputs(dir, &runner, &info, &soc, &hists)?,
+        None => runner.summary(&info, &soc),
+    };
+    Ok(InProcessRun {
+        summary,
+        second_digests: runner.second_digests(),
+    })
+}
+
+fn progress_bar(wanted: bool, total: u64) -> Option<ProgressBar> {
+    if !wanted || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(10));
+    if let Ok(style) = ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} steps ({per_sec}, eta {eta})",
+    ) {
+        bar.set_style(style);
+    }
+    Some(bar)
+}
+
+/// A run id from the UTC time and the process id: `run-YYYYMMDD-HHMMSS-<pid>`.
+pub fn default_run_id() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "run-{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60,
+        std::process::id()
+    )
+}
+
+/// The outcome of a two-process run.
+#[derive(Debug)]
+pub struct ShmRun {
+    /// The plant's summary, if it wrote one.
+    pub summary: Option<RunSummary>,
+    /// Exit code for `hil run`.
+    pub code: u8,
+    /// What went wrong, if anything.
+    pub problems: Vec<String>,
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the hil executable")?;
+    let dir = exe.parent().unwrap_or(Path::new("."));
+    let p = dir.join(name);
+    if !p.is_file() {
+        bail!(
+            "{name} not found next to {}; build it with `cargo build --release --workspace`",
+            exe.display()
+        );
+    }
+    Ok(p)
+}
+
+fn describe(name: &str, status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("{name} exited with code {c}"),
+        (None, Some(s)) => format!("{name} was killed by {}", signal_name(s)),
+        _ => format!("{name} ended ({status})"),
+    }
+}
+
+fn send_signal(child: &Child, sig: i32) {
+    // SAFETY: kill with a pid this process spawned and has not reaped yet.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, sig);
+    }
+}
+
+fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<ExitStatus>> {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(s) = child.try_wait()? {
+            return Ok(Some(s));
+        }
+        if Instant::now() > end {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Spawns hil-plant and hil-controller for `args`, runs them to the end and reaps both.
+pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> anyhow::Result<ShmRun> {
+    let plant_bin = sibling("hil-plant")?;
+    let ctrl_bin = sibling("hil-controller")?;
+    let realtime = args.pacing == "realtime";
+    let cores = shm_transport::rt::core_count();
+    let distinct = args.pin && cores >= 2;
+
+    let mut pc = Command::new(&plant_bin);
+    pc.args(["--run-id", run_id, "--cycle", &args.cycle, "--pacing", &args.pacing])
+        .args(["--wait", &args.wait, "--strategy", strategy.as_str()])
+        .arg("--out")
+        .arg(out)
+        .args(["--trace-decimation", &args.trace_decimation.to_string()])
+        .args(["--watchdog-ms", &args.watchdog_ms.to_string()])
+        .arg("--progress");
+    for (flag, v) in [("--t0", args.t0), ("--t1", args.t1), ("--duration", args.duration)] {
+        if let Some(v) = v {
+            pc.args([flag, &v.to_string()]);
+        }
+    }
+    if let Some(p) = &args.plant_config {
+        pc.arg("--plant-config").arg(p);
+    }
+    if let Some(p) = &args.runner_config {
+        pc.arg("--runner-config").arg(p);
+    }
+    let mut cc = Command::new(&ctrl_bin);
+    cc.args(["--run-id", run_id, "--strategy", strategy.as_str(), "--wait", &args.wait]);
+    if realtime {
+        cc.arg("--realtime");
+    }
+    if let Some(p) = &args.calibration {
+        cc.arg("--calibration").arg(p);
+    }
+    if args.pin {
+        pc.args(["--pin-core", "0"]);
+        cc.args(["--pin-core", if distinct { "1" } else { "0" }]);
+        if distinct {
+            pc.arg("--peer-on-other-core");
+            cc.arg("--peer-on-other-core");
+        }
+    }
+    for c in [&mut pc, &mut cc] {
+        if let Some(p) = args.rt_priority {
+            c.args(["--rt-priority", &p.to_string()]);
+        }
+        if args.mlock {
+            c.arg("--mlock");
+        }
+        // Own process group: a terminal's Ctrl-C reaches hil run only, which forwards it in
+        // order (plant first), so that the summary is always written.
+        c.process_group(0);
+    }
+    cc.args(&args.controller_arg);
+    pc.stdout(Stdio::piped()).stderr(Stdio::inherit());
+    cc.stdout(Stdio::null()).stderr(Stdio::inherit());
+
+    let mut plant = pc.spawn().with_context(|| format!("starting {}", plant_bin.display()))?;
+    let mut ctrl = match cc.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            send_signal(&plant, libc::SIGTERM);
+            let _ = plant.wait();
+            return Err(e).with_context(|| format!("starting {}", ctrl_bin.display()));
+        }
+    };
+
+    let connected = Arc::new(AtomicBool::new(false));
+    let progress = Arc::new(AtomicU64::new(0));
+    let total = Arc::new(AtomicU64::new(0));
+    let reader = plant.stdout.take().map(|stdout| {
+        let (connected, progress, total) = (connected.clone(), progress.clone(), total.clone());
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                let mut it = line.split_whitespace();
+                match it.next() {
+                    Some("connected") => connected.store(true, Ordering::Relaxed),
+                    Some("progress") => {
+                        let k = it.next().and_then(|v| v.parse().ok()).unwrap_or(0);
+                        let n = it.next().and_then(|v| v.parse().ok()).unwrap_or(0);
+                        progress.store(k, Ordering::Relaxed);
+                        total.store(n, Ordering::Relaxed);
+                    }
+                    _ => {}
+                }
+            }
+        })
+    });
+
+    let mut bar: Option<ProgressBar> = None;
+    let mut forwarded: Option<i32> = None;
+    let mut plant_status: Option<ExitStatus> = None;
+    let mut ctrl_status: Option<ExitStatus> = None;
+    let mut problems = Vec::new();
+    while plant_status.is_none() {
+        if let Some(sig) = termination_signal() {
+            if forwarded.is_none() {
+                send_signal(&plant, sig);
+                forwarded = Some(sig);
+            }
+        }
+        if ctrl_status.is_none() {
+            ctrl_status = ctrl.try_wait()?;
+            if let Some(s) = ctrl_status {
+                if !connected.load(Ordering::Relaxed) && forwarded.is_none() {
+                    // The controller failed before connecting: do not let the plant wait for it.
+                    problems.push(format!("{} before connecting", describe("hil-controller", s)));
+                    send_signal(&plant, libc::SIGTERM);
+                    forwarded = Some(libc::SIGTERM);
+                }
+            }
+        }
+        plant_status = plant.try_wait()?;
+        if bar.is_none() && connected.load(Ordering::Relaxed) {
+            bar = progress_bar(true, total.load(Ordering::Relaxed).max(1));
+        }
+        if let Some(b) = &bar {
+            b.set_length(total.load(Ordering::Relaxed).max(1));
+            b.set_position(progress.load(Ordering::Relaxed));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if ctrl_status.is_none() {
+        // The controller leaves once the plant's publisher is gone; give it a moment.
+        ctrl_status = wait_timeout(&mut ctrl, Duration::from_secs(3))?;
+        if ctrl_status.is_none() {
+            problems.push("hil-controller did not exit after the plant; terminated".into());
+            send_signal(&ctrl, libc::SIGTERM);
+            ctrl_status = wait_timeout(&mut ctrl, Duration::from_secs(1))?;
+            if ctrl_status.is_none() {
+                let _ = ctrl.kill();
+                ctrl_status = Some(ctrl.wait()?);
+            }
+        }
+    }
+    if let Some(r) = reader {
+        let _ = r.join();
+    }
+    let plant_status = plant_status.context("plant status")?;
+    let ctrl_status = ctrl_status.context("controller status")?;
+    let summary_path = out.join("summary.json");
+    let summary = std::fs::read_to_string(&summary_path)
+        .ok()
+        .and_then(|s| serde_json::from_str::<RunSummary>(&s).ok());
+    let pc_code = plant_status.code();
+    let cc_code = ctrl_status.code();
+    if pc_code != Some(0) {
+        problems.push(describe("hil-plant", plant_status));
+    }
+    if cc_code != Some(0) && cc_code != Some(i32::from(EXIT_INTERRUPTED)) {
+        problems.push(describe("hil-controller", ctrl_status));
+    }
+    let code = if pc_code == Some(2) || cc_code == Some(2) {
+        crate::exit::BAD_INPUT
+    } else if forwarded.is_some() && pc_code == Some(i32::from(EXIT_INTERRUPTED)) {
+        EXIT_INTERRUPTED
+    } else if pc_code == Some(0) && cc_code == Some(0) {
+        crate::exit::OK
+    } else {
+        crate::exit::FAULT
+    };
+    Ok(ShmRun {
+        summary,
+        code,
+        problems,
+    })
+}
+
+fn parse_strategy(s: &str) -> anyhow::Result<Strategy> {
+    Strategy::parse(s).ok_or_else(|| {
+        anyhow::Error::new(BadInput(format!(
+            "--strategy '{s}': allowed existing or optimal"
+        )))
+    })
+}
+
+fn check_args(args: &Args) -> anyhow::Result<()> {
+    let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
+    if !matches!(args.transport.as_str(), "shm" | "in-process") {
+        return bad(format!("--transport '{}': allowed shm or in-process", args.transport));
+    }
+    if !matches!(args.pacing.as_str(), "lockstep" | "realtime") {
+        return bad(format!("--pacing '{}': allowed lockstep or realtime", args.pacing));
+    }
+    if !matches!(args.wait.as_str(), "spin" | "yield" | "event" | "auto") {
+        return bad(format!("--wait '{}': allowed spin, yield, event or auto", args.wait));
+    }
+    if args.watchdog_ms == 0 {
+        return bad("--watchdog-ms 0: allowed 1 or more".into());
+    }
+    Ok(())
+}
+
+/// One screen for people.
+pub fn print_human(s: &RunSummary, out: &Path) {
+    println!("run {} ({}, {}, {}, wait {})", s.run_id, s.transport, s.pacing, s.strategy, s.wait);
+    println!(
+        "  cycle {} [{:.0} s, {:.0} s]: {} of {} steps in {:.3} s ({:.0} steps/s); {}",
+        s.cycle, s.t0_s, s.t1_s, s.steps, s.total_steps, s.wall_s, s.steps_per_s, s.exit_reason
+    );
+    println!(
+        "  fuel {:.1} g ({:.2} L/100 km), SOC-corrected {:.1} g ({:.2} L/100 km), distance {:.3} km",
+        s.fuel_g,
+        s.fuel_l_per_100km,
+        s.fuel_soc_corrected_g,
+        s.fuel_soc_corrected_l_per_100km,
+        s.distance_km
+    );
+    println!(
+        "  SOC {:.4} -> {:.4}; shifts {}, mode changes {}, slip events {}",
+        s.soc_start, s.soc_end, s.shifts, s.mode_changes, s.slip_events
+    );
+    println!(
+        "  late commands {}, rejected {}, fail-safe steps {}",
+        s.late_commands,
+        s.rejected_commands.total(),
+        s.failsafe_steps
+    );
+    for (name, f) in &s.latency {
+        println!(
+            "  {name}: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.1} us ({} samples)",
+            f.p50_us, f.p99_us, f.p999_us, f.max_us, f.count
+        );
+    }
+    if !s.energy_j.is_empty() {
+        let parts: Vec<String> = s
+            .energy_j
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1} kJ", v / 1e3))
+            .collect();
+        println!("  energy: {}", parts.join(", "));
+    }
+    println!("  digest {}", s.trace_digest);
+    println!("  run directory {}", out.display());
+}
 
 /// Runs the subcommand.
-pub fn main(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("hil run is not available in this build yet")
+pub fn main(args: Args) -> anyhow::Result<ExitCode> {
+    install_termination_handler();
+    shm_transport::quiet_iceoryx2_logs();
+    check_args(&args)?;
+    let strategy = parse_strategy(&args.strategy)?;
+    let run_id = args.run_id.clone().unwrap_or_else(default_run_id);
+    ServiceNames::for_run(&run_id).map_err(|e| anyhow::Error::new(BadInput(format!("--run-id: {e}"))))?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
+    let (summary, code, problems) = if args.transport == "in-process" {
+        let spec = RunSpec {
+            inputs: RunnerInputs {
+                plant_config: args.plant_config.clone(),
+                runner_config: args.runner_config.clone(),
+                cycle: args.cycle.clone(),
+                t0_s: args.t0,
+                t1_s: args.t1,
+                duration_s: args.duration,
+            },
+            strategy,
+            realtime: args.pacing == "realtime",
+            calibration: args.calibration.clone(),
+            run_id: run_id.clone(),
+            out: Some(out.clone()),
+            trace_decimation: args.trace_decimation,
+            watchdog_ms: args.watchdog_ms,
+            progress: true,
+        };
+        let s = run_in_process(&spec)?;
+        let code = if s.exit_reason == "completed" {
+            crate::exit::OK
+        } else {
+            EXIT_INTERRUPTED
+        };
+        (Some(s), code, Vec::new())
+    } else {
+        let r = run_shm(&args, &run_id, &out, strategy)?;
+        (r.summary, r.code, r.problems)
+    };
+    match &summary {
+        Some(s) if args.json => {
+            println!("{}", serde_json::to_string_pretty(s)?);
+        }
+        Some(s) => print_human(s, &out),
+        None => {}
+    }
+    for p in &problems {
+        eprintln!("hil run: {p}");
+    }
+    if let Some(s) = &summary {
+        if s.exit_reason != "completed" {
+            eprintln!("hil run: {}: {}", s.exit_reason, s.exit_detail);
+        }
+    } else {
+        eprintln!(
+            "hil run: no summary at {} (see the messages above)",
+            out.join("summary.json").display()
+        );
+        if code == crate::exit::OK {
+            return Ok(ExitCode::from(crate::exit::FAULT));
+        }
+    }
+    Ok(ExitCode::from(code))
 }

@@ -1,0 +1,230 @@
+//! hil-controller: the control units (HPCU, TCU, EMS) as a process. Receives PlantState k over
+//! iceoryx2, answers ControlCommand k. Stateless about time except through `header.step`: a
+//! state is answered once, the newest first when several queued up.
+//!
+//! Exits 0 when the plant goes away (its publisher is gone: the run ended, or its process died
+//! and the dead-node cleanup removed it); 2 on bad input; 1 on a transport failure; 130 on
+//! SIGINT or SIGTERM.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use controller::{Calibration, Controller};
+use shm_schema::{ServiceNames, Strategy, SCHEMA_VERSION};
+use shm_transport::clock::now_ns;
+use shm_transport::rt::{self, RtOutcome};
+use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
+use shm_transport::{ControllerLink, Received, WaitStrategy};
+
+const EXIT_FAULT: u8 = 1;
+const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_INTERRUPTED: u8 = 130;
+
+/// The HIL controller process.
+#[derive(Parser, Debug)]
+#[command(name = "hil-controller", version, about)]
+struct Args {
+    /// Run id; namespaces the iceoryx2 services.
+    #[arg(long)]
+    run_id: String,
+    /// Line-pressure strategy: existing or optimal.
+    #[arg(long, default_value = "existing")]
+    strategy: String,
+    /// spin, yield or event; auto: event in realtime, spin when pinned apart, else yield.
+    #[arg(long, default_value = "auto")]
+    wait: String,
+    /// The plant paces in real time (lets auto choose event waits).
+    #[arg(long)]
+    realtime: bool,
+    /// Pin to this core index.
+    #[arg(long)]
+    pin_core: Option<usize>,
+    /// True when the plant is pinned to another core (lets auto choose spin).
+    #[arg(long)]
+    peer_on_other_core: bool,
+    /// Request SCHED_FIFO at this priority (1-99); polling waits then become event waits.
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// Lock all pages in RAM (mlockall).
+    #[arg(long)]
+    mlock: bool,
+    /// Calibration folder (line_pressure.toml, controller.toml, ...); default: built in.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// How long to wait for the plant to connect, ms.
+    #[arg(long, default_value_t = 15000)]
+    connect_timeout_ms: u64,
+    /// Without a state for this long, check whether the plant is still there, ms.
+    #[arg(long, default_value_t = 20)]
+    idle_check_ms: u64,
+    /// Fault injection for tests: stop answering at this step ...
+    #[arg(long, hide = true)]
+    fault_stall_at_step: Option<u64>,
+    /// ... for this long, ms, then resume with the newest state.
+    #[arg(long, hide = true, default_value_t = 0)]
+    fault_stall_ms: u64,
+    /// Fault injection for tests: answer this step with a wrong schema version.
+    #[arg(long, hide = true)]
+    fault_bad_schema_at_step: Option<u64>,
+    /// Fault injection for tests: answer this step with a wrong step number.
+    #[arg(long, hide = true)]
+    fault_bad_step_at_step: Option<u64>,
+}
+
+fn main() -> ExitCode {
+    install_termination_handler();
+    shm_transport::quiet_iceoryx2_logs();
+    let args = Args::parse();
+    match run(&args) {
+        Ok(code) => ExitCode::from(code),
+        Err((code, e)) => {
+            let kind = if code == EXIT_BAD_INPUT {
+                "bad input"
+            } else {
+                "fault"
+            };
+            eprintln!("hil-controller: {kind}: {e:#}");
+            ExitCode::from(code)
+        }
+    }
+}
+
+type Failure = (u8, anyhow::Error);
+
+fn bad(e: impl Into<anyhow::Error>) -> Failure {
+    (EXIT_BAD_INPUT, e.into())
+}
+
+fn fault(e: impl Into<anyhow::Error>) -> Failure {
+    (EXIT_FAULT, e.into())
+}
+
+fn run(args: &Args) -> Result<u8, Failure> {
+    if let Err(e) = ServiceNames::for_run(&args.run_id) {
+        return Err(bad(anyhow::anyhow!("--run-id: {e}")));
+    }
+    let strategy = Strategy::parse(&args.strategy).ok_or_else(|| {
+        bad(anyhow::anyhow!(
+            "--strategy '{}': allowed existing or optimal",
+            args.strategy
+        ))
+    })?;
+    let cal = match &args.calibration {
+        Some(dir) => Calibration::load(dir),
+        None => Calibration::builtin(),
+    }
+    .map_err(bad)?;
+    let mut ctrl = Controller::try_new(cal, strategy).map_err(bad)?;
+
+    if let Some(core) = args.pin_core {
+        match rt::pin_to_core(core) {
+            Ok(id) => eprintln!("hil-controller: pinned to core {id}"),
+            Err(e) => return Err(bad(anyhow::anyhow!("--pin-core: {e}"))),
+        }
+    }
+    if args.mlock {
+        if let RtOutcome::Refused(m) = rt::try_mlockall() {
+            eprintln!("hil-controller: {m}");
+        }
+    }
+    let mut fifo = false;
+    if let Some(p) = args.rt_priority {
+        if !(1..=99).contains(&p) {
+            return Err(bad(anyhow::anyhow!("--rt-priority {p}: allowed 1 to 99")));
+        }
+        match rt::try_sched_fifo(p) {
+            RtOutcome::Granted => fifo = true,
+            RtOutcome::Refused(m) => eprintln!("hil-controller: {m}"),
+        }
+    }
+    let mut wait = match args.wait.as_str() {
+        "auto" => shm_transport::choose_wait(
+            args.realtime,
+            args.pin_core.is_some() && args.peer_on_other_core,
+        ),
+        s => WaitStrategy::parse(s).ok_or_else(|| {
+            bad(anyhow::anyhow!("--wait '{s}': allowed spin, yield, event or auto"))
+        })?,
+    };
+    if fifo && wait != WaitStrategy::Event {
+        eprintln!("hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling");
+        wait = wait.under_fifo();
+    }
+
+    let mut link = ControllerLink::open_controller(&args.run_id, wait).map_err(fault)?;
+    match link.wait_for_peer(Duration::from_millis(args.connect_timeout_ms)) {
+        Ok(()) => {}
+        Err(shm_transport::TransportError::Interrupted(s)) => {
+            eprintln!("hil-controller: {} before the plant connected", signal_name(s));
+            return Ok(EXIT_INTERRUPTED);
+        }
+        Err(e) => return Err(fault(e)),
+    }
+    let run_tag = ServiceNames::run_tag(&args.run_id);
+    let idle_ns = args.idle_check_ms * 1_000_000;
+    let mut last: Option<u64> = None;
+    let mut skipped = 0u64;
+    let mut foreign = 0u64;
+    let mut stalled = false;
+    loop {
+        match link
+            .receive_state(last, now_ns() + idle_ns, &mut skipped)
+            .map_err(fault)?
+        {
+            Received::Sample(state) => {
+                let k = state.header.step;
+                if state.header.schema_version != SCHEMA_VERSION || state.header.run_tag != run_tag
+                {
+                    foreign += 1;
+                    last = Some(k);
+                    continue;
+                }
+                if !stalled && args.fault_stall_at_step.is_some_and(|s| k >= s) {
+                    stalled = true;
+                    eprintln!(
+                        "hil-controller: fault injection: stalling {} ms at step {k}",
+                        args.fault_stall_ms
+                    );
+                    std::thread::sleep(Duration::from_millis(args.fault_stall_ms));
+                    // Answer the newest state, not the one that was pending before the stall.
+                    continue;
+                }
+                let mut cmd = ctrl.update(&state);
+                if args.fault_bad_schema_at_step == Some(k) {
+                    cmd.header.schema_version = SCHEMA_VERSION + 1;
+                }
+                if args.fault_bad_step_at_step == Some(k) {
+                    cmd.header.step = k + 7;
+                }
+                cmd.header.send_time_ns = now_ns();
+                link.send(cmd).map_err(fault)?;
+                last = Some(k);
+            }
+            Received::Timeout => {
+                if link.peer_gone() {
+                    let c = ctrl.counters();
+                    eprintln!(
+                        "hil-controller: the plant went away after step {}; {} states answered, {} skipped, {} foreign, {} non-finite",
+                        last.map_or("none".to_string(), |k| k.to_string()),
+                        c.updates,
+                        skipped,
+                        foreign,
+                        c.nonfinite_states
+                    );
+                    return Ok(0);
+                }
+            }
+            Received::Interrupted => {
+                let sig = termination_signal().unwrap_or(libc::SIGTERM);
+                eprintln!(
+                    "hil-controller: {} received after step {}",
+                    signal_name(sig),
+                    last.map_or("none".to_string(), |k| k.to_string())
+                );
+                return Ok(EXIT_INTERRUPTED);
+            }
+        }
+    }
+}

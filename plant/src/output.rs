@@ -1,0 +1,286 @@
+//! The run directory: summary.json, trace.csv, digests.csv and latency histograms.
+//!
+//! Trace rows leave the 1 ms loop through a bounded crossbeam channel to a writer thread. The
+//! loop only calls `try_send`: when the writer falls behind, the row is dropped and counted,
+//! never waited for. Whatever ends the run (completion, fault, signal), [`TraceWriter::finish`]
+//! closes the channel and the writer flushes every row it received before returning.
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{bounded, Sender, TrySendError};
+use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::Histogram;
+
+use crate::runner::{LatencyFigures, RunSummary};
+use crate::trace::TraceRow;
+
+/// Rows the channel holds before the loop starts dropping.
+pub const TRACE_CHANNEL_ROWS: usize = 1 << 16;
+
+/// Errors while writing the run directory.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// A file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: io::Error,
+    },
+    /// The summary could not be serialised.
+    #[error("{path}: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: serde_json::Error,
+    },
+    /// The writer thread panicked (a bug); rows after the panic are lost.
+    #[error("trace writer thread for {0} panicked")]
+    WriterPanicked(PathBuf),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Creates the run directory (and its parents).
+pub fn create_run_dir(dir: &Path) -> Result<(), OutputError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))
+}
+
+/// What the trace writer did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TraceStats {
+    /// Rows offered by the loop (after decimation).
+    pub offered: u64,
+    /// Rows written to the CSV.
+    pub written: u64,
+    /// Rows dropped because the channel was full.
+    pub dropped: u64,
+}
+
+/// The loop's side of the trace writer.
+pub struct TraceWriter {
+    tx: Option<Sender<TraceRow>>,
+    handle: Option<JoinHandle<io::Result<u64>>>,
+    path: PathBuf,
+    decimation: u64,
+    offered: u64,
+    dropped: u64,
+}
+
+impl TraceWriter {
+    /// Starts the writer thread on `path`, keeping every `decimation`-th step (1 = full 1 kHz,
+    /// 0 = no trace file).
+    pub fn start(path: &Path, decimation: u64) -> Result<Self, OutputError> {
+        if decimation == 0 {
+            return Ok(Self {
+                tx: None,
+                handle: None,
+                path: path.to_path_buf(),
+                decimation,
+                offered: 0,
+                dropped: 0,
+            });
+        }
+        let file = File::create(path).map_err(io_err(path))?;
+        let mut out = BufWriter::with_capacity(1 << 20, file);
+        write_header(&mut out).map_err(io_err(path))?;
+        let (tx, rx) = bounded::<TraceRow>(TRACE_CHANNEL_ROWS);
+        let handle = std::thread::Builder::new()
+            .name("trace-writer".into())
+            .spawn(move || {
+                let mut written = 0u64;
+                for row in rx.iter() {
+                    row.write_csv(&mut out)?;
+                    written += 1;
+                }
+                out.flush()?;
+                Ok(written)
+            })
+            .map_err(io_err(path))?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            path: path.to_path_buf(),
+            decimation,
+            offered: 0,
+            dropped: 0,
+        })
+    }
+
+    /// Offers the row of step `step`; kept if the step falls on the decimation. Never blocks,
+    /// never allocates.
+    #[inline]
+    pub fn offer(&mut self, step: u64, row: &TraceRow) {
+        let Some(tx) = &self.tx else { return };
+        if step % self.decimation != 0 {
+            return;
+        }
+        self.offered += 1;
+        match tx.try_send(*row) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
+        }
+    }
+
+    /// Closes the channel, lets the writer flush every row it received, and reports.
+    pub fn finish(mut self) -> Result<TraceStats, OutputError> {
+        self.tx = None;
+        let written = match self.handle.take() {
+            None => 0,
+            Some(h) => match h.join() {
+                Ok(r) => r.map_err(io_err(&self.path))?,
+                Err(_) => return Err(OutputError::WriterPanicked(self.path.clone())),
+            },
+        };
+        Ok(TraceStats {
+            offered: self.offered,
+            written,
+            dropped: self.dropped,
+        })
+    }
+}
+
+fn write_header(out: &mut impl Write) -> io::Result<()> {
+    let mut first = true;
+    for h in TraceRow::HEADER {
+        if !first {
+            out.write_all(b",")?;
+        }
+        first = false;
+        out.write_all(h.as_bytes())?;
+    }
+    out.write_all(b"\n")
+}
+
+/// Writes `summary.json` (pretty, stable key order) and returns its path.
+pub fn write_summary(dir: &Path, summary: &RunSummary) -> Result<PathBuf, OutputError> {
+    let path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(summary).map_err(|source| OutputError::Json {
+        path: path.clone(),
+        source,
+    })?;
+    std::fs::write(&path, text + "\n").map_err(io_err(&path))?;
+    Ok(path)
+}
+
+/// Writes `digests.csv`: one xxh3 digest per simulated second (rows of steps 1000 s to
+/// 1000 s + 999), so that a diverging run can be located to the second.
+pub fn write_second_digests(dir: &Path, digests: &[u64]) -> Result<PathBuf, OutputError> {
+    let path = dir.join("digests.csv");
+    let mut out = BufWriter::new(File::create(&path).map_err(io_err(&path))?);
+    let mut body = || -> io::Result<()> {
+        writeln!(out, "second,digest")?;
+        for (s, d) in digests.iter().enumerate() {
+            writeln!(out, "{s},{d:016x}")?;
+        }
+        out.flush()
+    };
+    body().map_err(io_err(&path))?;
+    Ok(path)
+}
+
+/// A named latency histogram (nanoseconds), preallocated so that recording never allocates.
+pub struct LatencyHistogram {
+    /// Tag in the log and key in the summary.
+    pub name: &'static str,
+    /// Values in ns.
+    pub hist: Histogram<u64>,
+}
+
+impl LatencyHistogram {
+    /// 1 ns to 10 s at 3 significant digits.
+    pub fn new(name: &'static str) -> Self {
+        // Invariant: the bounds are constant and valid (low >= 1, high >= 2 * low, sigfig <= 5).
+        let hist = Histogram::new_with_bounds(1, 10_000_000_000, 3)
+            .expect("constant histogram bounds are valid");
+        Self { name, hist }
+    }
+
+    /// Records one value; values out of range saturate. No allocation.
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        self.hist.saturating_record(ns.max(1));
+    }
+
+    /// Percentiles for the summary, in microseconds.
+    pub fn figures(&self) -> LatencyFigures {
+        let h = &self.hist;
+        let us = |v: u64| v as f64 / 1_000.0;
+        LatencyFigures {
+            count: h.len(),
+            p50_us: us(h.value_at_quantile(0.50)),
+            p90_us: us(h.value_at_quantile(0.90)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            p999_us: us(h.value_at_quantile(0.999)),
+            max_us: us(h.max()),
+            mean_us: h.mean() / 1_000.0,
+        }
+    }
+}
+
+/// Writes the histograms as one HdrHistogram interval log (`latency.hlog`, V2 deflate encoding,
+/// one interval per histogram tagged with its name), readable by HdrHistogram's log tools.
+pub fn write_histograms(
+    dir: &Path,
+    hists: &[&LatencyHistogram],
+    wall_s: f64,
+) -> Result<PathBuf, OutputError> {
+    let path = dir.join("latency.hlog");
+    let mut file = BufWriter::new(File::create(&path).map_err(io_err(&path))?);
+    let mut ser = V2DeflateSerializer::new();
+    let now = std::time::SystemTime::now();
+    let mut body = || -> io::Result<()> {
+        let mut log = IntervalLogWriterBuilder::new()
+            .add_comment("hil latency histograms, values in nanoseconds")
+            .with_start_time(now)
+            .with_base_time(now)
+            .with_max_value_divisor(1.0)
+            .begin_log_with(&mut file, &mut ser)?;
+        for h in hists {
+            if h.hist.is_empty() {
+                continue;
+            }
+            let tag = Tag::new(h.name);
+            log.write_histogram(
+                &h.hist,
+                std::time::Duration::ZERO,
+                std::time::Duration::from_secs_f64(wall_s.max(0.0)),
+                tag,
+            )
+            .map_err(|e| io::Error::other(format!("{e:?}")))?;
+        }
+        Ok(())
+    };
+    body().map_err(io_err(&path))?;
+    file.flush().map_err(io_err(&path))?;
+    Ok(path)
+}
+
+/// Writes summary.json, digests.csv and latency.hlog for a finished (or aborted) run, and
+/// returns the summary.
+pub fn write_run_outputs(
+    dir: &Path,
+    runner: &crate::runner::PlantRunner,
+    info: &crate::runner::RunInfo,
+    soc: &crate::runner::SocCorrection,
+    hists: &[&LatencyHistogram],
+) -> Result<RunSummary, OutputError> {
+    let summary = runner.summary(info, soc);
+    write_second_digests(dir, &runner.second_digests())?;
+    if hists.iter().any(|h| !h.hist.is_empty()) {
+        write_histograms(dir, hists, info.wall_s)?;
+    }
+    write_summary(dir, &summary)?;
+    Ok(summary)
+}

@@ -1,0 +1,762 @@
+//! The plant side of the step contract, shared by the shared-memory server and the in-process
+//! loop so that both produce the same trace digest.
+//!
+//! Step k: [`PlantRunner::state`] gives PlantState k; the caller obtains ControlCommand k (or
+//! not) and hands it to [`PlantRunner::apply`], which validates it (schema version, run tag,
+//! `header.step == k`, finite fields), holds the last good command when it is bad or missing,
+//! switches to the fail-safe command when no good command came within the watchdog, integrates
+//! t_k -> t_{k+1} and folds the step's trace row into the digest.
+//!
+//! SOC-corrected fuel (charge-sustaining correction in the manner of SAE J1711): the battery's
+//! net stored-energy change is charged to the engine through an average efficiency chain,
+//!   m_corr = m_fuel + dE / (eta_engine * eta_generator * eta_charge * LHV),
+//!   dE = Q_nom * integral from SOC_end to SOC_start of OCV(SOC) dSOC,
+//! with m in g, dE in J, Q_nom the capacity in A s, OCV in V (the battery's open-circuit table,
+//! piecewise linear, integrated exactly) and LHV in J/g. The efficiencies are in
+//! `plant/config/runner.toml`; capacity, OCV table, LHV and density come from the plant
+//! configuration, so that each parameter has one home. A net discharge (dE > 0) adds the fuel
+//! that would have put that energy back; a net charge subtracts.
+
+use serde::{Deserialize, Serialize};
+use shm_schema::{ControlCommand, Header, PlantState, SCHEMA_VERSION, STEP_S};
+use xxhash_rust::xxh3::Xxh3;
+
+use crate::trace::TraceRow;
+use crate::Plant;
+
+/// Steps per simulated second, for the per-second digests.
+const STEPS_PER_SECOND: u64 = 1_000;
+
+/// The built-in runner configuration (`plant/config/runner.toml`).
+pub const RUNNER_TOML: &str = include_str!("../config/runner.toml");
+
+/// Average efficiency chain from fuel to stored battery energy, for the SOC correction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EfficiencyChain {
+    /// Average brake efficiency of the engine when it charges the battery.
+    pub eta_engine: f64,
+    /// Average efficiency of the generating machine (mechanical to electrical).
+    pub eta_generator: f64,
+    /// Average battery charge efficiency (terminal energy in to stored energy).
+    pub eta_charge: f64,
+}
+
+/// The runner's configuration file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunnerConfig {
+    /// SOC correction efficiency chain.
+    pub soc_correction: EfficiencyChain,
+}
+
+/// Errors in the runner configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerConfigError {
+    /// TOML syntax, unknown key or wrong type.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File name.
+        origin: String,
+        /// What is wrong, with the key and line.
+        message: String,
+    },
+    /// A value out of range.
+    #[error("{origin}: key soc_correction.{key} = {value} is out of range; allowed: 0 < value <= 1")]
+    Range {
+        /// File name.
+        origin: String,
+        /// Key.
+        key: &'static str,
+        /// Value found.
+        value: f64,
+    },
+}
+
+impl RunnerConfig {
+    /// Parses and validates.
+    pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, RunnerConfigError> {
+        let cfg: RunnerConfig = toml::from_str(s).map_err(|e| RunnerConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        let c = &cfg.soc_correction;
+        for (key, value) in [
+            ("eta_engine", c.eta_engine),
+            ("eta_generator", c.eta_generator),
+            ("eta_charge", c.eta_charge),
+        ] {
+            if !(value > 0.0 && value <= 1.0) {
+                return Err(RunnerConfigError::Range {
+                    origin: origin.to_string(),
+                    key,
+                    value,
+                });
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// The built-in configuration.
+    pub fn builtin() -> Result<Self, RunnerConfigError> {
+        Self::from_toml_str(RUNNER_TOML, "plant/config/runner.toml (built-in)")
+    }
+
+    /// Loads a configuration file.
+    pub fn load(path: &std::path::Path) -> Result<Self, RunnerConfigError> {
+        let origin = path.display().to_string();
+        let s = std::fs::read_to_string(path).map_err(|e| RunnerConfigError::Parse {
+            origin: origin.clone(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&s, &origin)
+    }
+}
+
+/// The SOC correction with its battery and fuel data resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SocCorrection {
+    /// Efficiency chain.
+    pub chain: EfficiencyChain,
+    /// Fuel lower heating value, J/g.
+    pub fuel_lhv_j_per_g: f64,
+    /// Fuel density, g/L.
+    pub fuel_density_g_per_l: f64,
+    /// Battery capacity, A s.
+    pub capacity_as: f64,
+    /// OCV table breakpoints (SOC, ascending) and voltages, V.
+    pub ocv_soc: Vec<f64>,
+    /// OCV at each breakpoint, V.
+    pub ocv_v: Vec<f64>,
+}
+
+impl SocCorrection {
+    /// Stored energy between two SOC values, J: Q * integral of OCV(SOC) dSOC from `soc_b` to
+    /// `soc_a` (positive when `soc_a > soc_b`). The table is linear between breakpoints and held
+    /// flat outside them, so the trapezoid rule on each piece is exact.
+    pub fn stored_energy_j(&self, soc_a: f64, soc_b: f64) -> f64 {
+        let (lo, hi, sign) = if soc_a >= soc_b {
+            (soc_b, soc_a, 1.0)
+        } else {
+            (soc_a, soc_b, -1.0)
+        };
+        let v = |s: f64| -> f64 {
+            let (x, y) = (&self.ocv_soc, &self.ocv_v);
+            if x.is_empty() {
+                return 0.0;
+            }
+            if s <= x[0] {
+                return y[0];
+            }
+            for i in 1..x.len() {
+                if s <= x[i] {
+                    let f = (s - x[i - 1]) / (x[i] - x[i - 1]);
+                    return y[i - 1] + f * (y[i] - y[i - 1]);
+                }
+            }
+            y[y.len() - 1]
+        };
+        let mut pts = vec![lo];
+        pts.extend(self.ocv_soc.iter().copied().filter(|&s| s > lo && s < hi));
+        pts.push(hi);
+        let integral: f64 = pts
+            .windows(2)
+            .map(|w| 0.5 * (v(w[0]) + v(w[1])) * (w[1] - w[0]))
+            .sum();
+        sign * self.capacity_as * integral
+    }
+
+    /// Fuel equivalent, g, of going from `soc_start` to `soc_end`.
+    pub fn fuel_equivalent_g(&self, soc_start: f64, soc_end: f64) -> f64 {
+        let de_j = self.stored_energy_j(soc_start, soc_end);
+        let c = &self.chain;
+        de_j / (c.eta_engine * c.eta_generator * c.eta_charge * self.fuel_lhv_j_per_g)
+    }
+}
+
+/// Why a command was rejected.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rejections {
+    /// Wrong `header.schema_version`.
+    pub schema_version: u64,
+    /// Wrong `header.run_tag` (a sample of another run).
+    pub run_tag: u64,
+    /// `header.step` not equal to the plant's step.
+    pub step: u64,
+    /// A non-finite field.
+    pub nonfinite: u64,
+}
+
+impl Rejections {
+    /// All rejections.
+    pub fn total(&self) -> u64 {
+        self.schema_version + self.run_tag + self.step + self.nonfinite
+    }
+}
+
+/// Where and when the plant went fail-safe.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FailsafeRecord {
+    /// Times the plant entered fail-safe.
+    pub episodes: u64,
+    /// Step at which the first fail-safe began.
+    pub start_step: Option<u64>,
+    /// Simulated time at which the first fail-safe began, s.
+    pub start_time_s: Option<f64>,
+    /// Step at which good commands resumed after the last episode, if they did.
+    pub recovered_step: Option<u64>,
+    /// Wall time from the last good command to fail-safe entry, ms (set by the server).
+    pub detect_ms: Option<f64>,
+}
+
+/// Latency percentiles of one histogram, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencyFigures {
+    /// Samples.
+    pub count: u64,
+    /// Median.
+    pub p50_us: f64,
+    /// 90th percentile.
+    pub p90_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// 99.9th percentile.
+    pub p999_us: f64,
+    /// Maximum.
+    pub max_us: f64,
+    /// Mean.
+    pub mean_us: f64,
+}
+
+/// Everything the server or loop knows that the runner does not.
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    /// Run id.
+    pub run_id: String,
+    /// Line-pressure strategy name.
+    pub strategy: String,
+    /// lockstep or realtime.
+    pub pacing: String,
+    /// shm or in-process.
+    pub transport: String,
+    /// Wait strategy name ("none" in process).
+    pub wait: String,
+    /// Cycle name or path.
+    pub cycle: String,
+    /// Slice start, s.
+    pub t0_s: f64,
+    /// Slice end, s.
+    pub t1_s: f64,
+    /// Wall time of the stepping loop, s.
+    pub wall_s: f64,
+    /// completed, controller_lost, interrupted:SIG..., transport_error.
+    pub exit_reason: String,
+    /// Human-readable detail of the exit reason.
+    pub exit_detail: String,
+    /// Latency percentiles by name.
+    pub latency: std::collections::BTreeMap<String, LatencyFigures>,
+    /// Trace rows written / dropped.
+    pub trace_rows_written: u64,
+    /// Trace rows dropped because the writer fell behind.
+    pub trace_rows_dropped: u64,
+    /// Trace decimation (1 = full rate, 0 = none).
+    pub trace_decimation: u64,
+    /// Late commands drained as stale by the transport.
+    pub stale_commands: u64,
+    /// Wall time from the last good command to fail-safe entry, ms.
+    pub failsafe_detect_ms: Option<f64>,
+}
+
+/// summary.json. The first keys are the contract scripts read (issue 5); the rest is detail.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Fuel burned, g.
+    pub fuel_g: f64,
+    /// Fuel corrected for the battery's net energy change, g.
+    pub fuel_soc_corrected_g: f64,
+    /// Distance driven, km.
+    pub distance_km: f64,
+    /// SOC at step 0.
+    pub soc_start: f64,
+    /// SOC at the last step.
+    pub soc_end: f64,
+    /// Slip events (friction elements and mode clutch).
+    pub slip_events: u64,
+    /// Gear shifts.
+    pub shifts: u64,
+    /// HPCU mode changes.
+    pub mode_changes: u64,
+    /// Steps integrated.
+    pub steps: u64,
+    /// Steps whose command was not there by the step's budget (held).
+    pub late_commands: u64,
+    /// Steps run on the fail-safe command.
+    pub failsafe_steps: u64,
+    /// Wall time of the stepping loop, s.
+    pub wall_s: f64,
+    /// Hex xxh3-128 over every step's trace row (full rate).
+    pub trace_digest: String,
+    /// existing or optimal.
+    pub strategy: String,
+    /// lockstep or realtime.
+    pub pacing: String,
+    /// shm or in-process.
+    pub transport: String,
+    /// Fuel per distance, L/100 km (0 when the distance is 0).
+    pub fuel_l_per_100km: f64,
+    /// SOC-corrected fuel per distance, L/100 km.
+    pub fuel_soc_corrected_l_per_100km: f64,
+    /// Energy by sink, J (from the plant's books).
+    pub energy_j: std::collections::BTreeMap<String, f64>,
+    /// Commands rejected, by reason.
+    pub rejected_commands: Rejections,
+    /// Late answers for earlier steps drained by the transport.
+    pub stale_commands: u64,
+    /// Fail-safe record.
+    pub failsafe: FailsafeRecord,
+    /// Latency percentiles by histogram name, us.
+    pub latency: std::collections::BTreeMap<String, LatencyFigures>,
+    /// Steps per wall second.
+    pub steps_per_s: f64,
+    /// Steps the cycle slice has.
+    pub total_steps: u64,
+    /// completed, controller_lost, interrupted, transport_error.
+    pub exit_reason: String,
+    /// What happened, for people.
+    pub exit_detail: String,
+    /// Run id.
+    pub run_id: String,
+    /// Cycle name or path.
+    pub cycle: String,
+    /// Slice start, s.
+    pub t0_s: f64,
+    /// Slice end, s.
+    pub t1_s: f64,
+    /// Wait strategy of the plant.
+    pub wait: String,
+    /// Trace decimation (1 = full rate, 0 = none).
+    pub trace_decimation: u64,
+    /// Trace rows written.
+    pub trace_rows_written: u64,
+    /// Trace rows dropped because the writer fell behind.
+    pub trace_rows_dropped: u64,
+    /// SOC correction applied, g.
+    pub soc_correction_g: f64,
+}
+
+/// Counters of the command stream.
+#[derive(Debug, Clone, Copy, Default)]
+struct Counters {
+    accepted: u64,
+    late: u64,
+    rejected: Rejections,
+    failsafe_steps: u64,
+    consecutive_missing: u64,
+}
+
+/// The plant, its command validation, watchdog and digest.
+pub struct PlantRunner {
+    plant: Plant,
+    run_tag: u32,
+    watchdog_steps: u64,
+    last_good: Option<ControlCommand>,
+    last_gear: i32,
+    in_failsafe: bool,
+    fault_flags: u32,
+    counters: Counters,
+    failsafe: FailsafeRecord,
+    digest: Xxh3,
+    second: Xxh3,
+    second_digests: Vec<u64>,
+}
+
+impl PlantRunner {
+    /// A runner for `plant`, tagging states with `run_tag`; `watchdog_steps` consecutive steps
+    /// without a good command send the plant fail-safe (a real-time run; a lockstep server trips
+    /// the watchdog on wall time with [`PlantRunner::trip_watchdog`]).
+    pub fn new(plant: Plant, run_tag: u32, watchdog_steps: u64) -> Self {
+        let total = plant.total_steps();
+        Self {
+            plant,
+            run_tag,
+            watchdog_steps: watchdog_steps.max(1),
+            last_good: None,
+            last_gear: 0,
+            in_failsafe: false,
+            fault_flags: 0,
+            counters: Counters::default(),
+            failsafe: FailsafeRecord::default(),
+            digest: Xxh3::new(),
+            second: Xxh3::new(),
+            second_digests: Vec::with_capacity((total / STEPS_PER_SECOND + 2) as usize),
+        }
+    }
+
+    /// Sensors for step k with this run's tag and the plant-side fault flags of the last step.
+    #[inline]
+    pub fn state(&mut self) -> PlantState {
+        let mut s = self.plant.sensors();
+        s.header.run_tag = self.run_tag;
+        s.fault_flags |= self.fault_flags;
+        self.last_gear = s.gear;
+        s
+    }
+
+    /// The current step k.
+    #[inline]
+    pub fn step_index(&self) -> u64 {
+        self.plant.step_index()
+    }
+
+    /// Steps in the cycle slice.
+    pub fn total_steps(&self) -> u64 {
+        self.plant.total_steps()
+    }
+
+    /// True when the cycle slice is integrated.
+    #[inline]
+    pub fn done(&self) -> bool {
+        self.plant.step_index() >= self.plant.total_steps()
+    }
+
+    /// True while on the fail-safe command.
+    pub fn in_failsafe(&self) -> bool {
+        self.in_failsafe
+    }
+
+    /// Enters fail-safe at the current step (the lockstep server's wall-time watchdog).
+    pub fn trip_watchdog(&mut self) {
+        if !self.in_failsafe {
+            self.enter_failsafe();
+        }
+    }
+
+    /// Records the wall time from the last good command to fail-safe entry.
+    pub fn set_failsafe_detect_ms(&mut self, ms: f64) {
+        if self.failsafe.detect_ms.is_none() {
+            self.failsafe.detect_ms = Some(ms);
+        }
+    }
+
+    fn enter_failsafe(&mut self) {
+        self.in_failsafe = true;
+        self.failsafe.episodes += 1;
+        if self.failsafe.start_step.is_none() {
+            let k = self.plant.step_index();
+            self.failsafe.start_step = Some(k);
+            self.failsafe.start_time_s = Some(k as f64 * STEP_S);
+        }
+    }
+
+    #[inline]
+    fn validate(&mut self, cmd: &ControlCommand, k: u64) -> bool {
+        let r = &mut self.counters.rejected;
+        if cmd.header.schema_version != SCHEMA_VERSION {
+            r.schema_version += 1;
+            false
+        } else if cmd.header.run_tag != self.run_tag {
+            r.run_tag += 1;
+            false
+        } else if cmd.header.step != k {
+            r.step += 1;
+            false
+        } else if !cmd.is_finite() {
+            r.nonfinite += 1;
+            false
+        } else {
+            true
+        }
+    }
+
+    /// Applies the answer to step k (None: no command by the step's budget) and integrates one
+    /// step. Returns the step's trace row. No allocation (the per-second digest vector is
+    /// reserved for the whole slice at construction).
+    #[inline]
+    pub fn apply(&mut self, cmd: Option<&ControlCommand>) -> TraceRow {
+        let k = self.plant.step_index();
+        self.fault_flags = 0;
+        let good = match cmd {
+            Some(c) => {
+                if self.validate(c, k) {
+                    true
+                } else {
+                    self.fault_flags |= PlantState::FAULT_COMMAND_REJECTED;
+                    false
+                }
+            }
+            None => {
+                if !self.in_failsafe {
+                    self.counters.late += 1;
+                    self.fault_flags |= PlantState::FAULT_LATE_COMMAND;
+                }
+                false
+            }
+        };
+        if good {
+            // Invariant: `good` implies `cmd` is Some.
+            if let Some(c) = cmd {
+                self.last_good = Some(*c);
+            }
+            self.counters.accepted += 1;
+            self.counters.consecutive_missing = 0;
+            if self.in_failsafe {
+                self.in_failsafe = false;
+                self.failsafe.recovered_step = Some(k);
+            }
+        } else {
+            self.counters.consecutive_missing += 1;
+            if !self.in_failsafe && self.counters.consecutive_missing >= self.watchdog_steps {
+                self.enter_failsafe();
+            }
+        }
+        let header = Header::new(k, self.run_tag);
+        let used = if self.in_failsafe {
+            self.counters.failsafe_steps += 1;
+            self.fault_flags |= PlantState::FAULT_FAILSAFE;
+            ControlCommand::failsafe(header, self.last_gear)
+        } else {
+            match self.last_good {
+                Some(c) => c,
+                // No good command yet: the safe one, until the controller's first answer.
+                None => ControlCommand::failsafe(header, self.last_gear),
+            }
+        };
+        self.plant.step(&used);
+        let row = self.plant.trace_row();
+        row.hash_into(&mut self.digest);
+        row.hash_into(&mut self.second);
+        if (k + 1) % STEPS_PER_SECOND == 0 {
+            self.second_digests.push(self.second.digest());
+            self.second.reset();
+        }
+        row
+    }
+
+    /// The digest over every step so far, hex.
+    pub fn trace_digest(&self) -> String {
+        format!("{:032x}", self.digest.digest128())
+    }
+
+    /// One digest per completed simulated second, then the partial last second if any.
+    pub fn second_digests(&self) -> Vec<u64> {
+        let mut v = self.second_digests.clone();
+        if self.plant.step_index() % STEPS_PER_SECOND != 0 {
+            v.push(self.second.digest());
+        }
+        v
+    }
+
+    /// The plant, for reading totals.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Commands accepted.
+    pub fn accepted(&self) -> u64 {
+        self.counters.accepted
+    }
+
+    /// Late commands so far.
+    pub fn late_commands(&self) -> u64 {
+        self.counters.late
+    }
+
+    /// Rejections so far.
+    pub fn rejections(&self) -> Rejections {
+        self.counters.rejected
+    }
+
+    /// Fail-safe record so far.
+    pub fn failsafe_record(&self) -> FailsafeRecord {
+        self.failsafe
+    }
+
+    /// The summary of the run so far.
+    pub fn summary(&self, info: &RunInfo, soc: &SocCorrection) -> RunSummary {
+        let t = self.plant.totals();
+        let steps = self.plant.step_index();
+        let soc_end = t.soc_end;
+        let soc_correction_g = soc.fuel_equivalent_g(t.soc_start, soc_end);
+        let fuel_g = t.fuel_g;
+        let fuel_soc_corrected_g = fuel_g + soc_correction_g;
+        let distance_km = t.distance_km;
+        let per_100km = |g: f64| {
+            if distance_km > 0.0 {
+                g / soc.fuel_density_g_per_l / distance_km * 100.0
+            } else {
+                0.0
+            }
+        };
+        let mut failsafe = self.failsafe;
+        if failsafe.detect_ms.is_none() {
+            failsafe.detect_ms = info.failsafe_detect_ms;
+        }
+        RunSummary {
+            fuel_g,
+            fuel_soc_corrected_g,
+            distance_km,
+            soc_start: t.soc_start,
+            soc_end,
+            slip_events: t.slip_events,
+            shifts: t.shifts,
+            mode_changes: t.mode_changes,
+            steps,
+            late_commands: self.counters.late,
+            failsafe_steps: self.counters.failsafe_steps,
+            wall_s: info.wall_s,
+            trace_digest: self.trace_digest(),
+            strategy: info.strategy.clone(),
+            pacing: info.pacing.clone(),
+            transport: info.transport.clone(),
+            fuel_l_per_100km: per_100km(fuel_g),
+            fuel_soc_corrected_l_per_100km: per_100km(fuel_soc_corrected_g),
+            energy_j: t.energy_by_sink_j(),
+            rejected_commands: self.counters.rejected,
+            stale_commands: info.stale_commands,
+            failsafe,
+            latency: info.latency.clone(),
+            steps_per_s: if info.wall_s > 0.0 {
+                steps as f64 / info.wall_s
+            } else {
+                0.0
+            },
+            total_steps: self.plant.total_steps(),
+            exit_reason: info.exit_reason.clone(),
+            exit_detail: info.exit_detail.clone(),
+            run_id: info.run_id.clone(),
+            cycle: info.cycle.clone(),
+            t0_s: info.t0_s,
+            t1_s: info.t1_s,
+            wait: info.wait.clone(),
+            trace_decimation: info.trace_decimation,
+            trace_rows_written: info.trace_rows_written,
+            trace_rows_dropped: info.trace_rows_dropped,
+            soc_correction_g,
+        }
+    }
+}
+
+impl SocCorrection {
+    /// Resolves the correction against the plant configuration (battery capacity and OCV table,
+    /// fuel LHV and density).
+    pub fn from_config(chain: EfficiencyChain, cfg: &crate::config::PlantConfig) -> Self {
+        let b = &cfg.plant.battery;
+        let e = &cfg.plant.engine;
+        Self {
+            chain,
+            fuel_lhv_j_per_g: e.fuel_lhv_j_per_g,
+            fuel_density_g_per_l: e.fuel_density_g_per_l,
+            capacity_as: b.capacity_ah * 3_600.0,
+            ocv_soc: b.soc_breakpoints.clone(),
+            ocv_v: b.ocv_v.clone(),
+        }
+    }
+}
+
+/// Errors while assembling a runner from files and flags: all of them are bad input.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// Plant configuration.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// Runner configuration.
+    #[error(transparent)]
+    Runner(#[from] RunnerConfigError),
+    /// Cycle file.
+    #[error(transparent)]
+    Cycle(#[from] crate::cycle::CycleError),
+    /// Plant construction.
+    #[error(transparent)]
+    Plant(#[from] crate::PlantError),
+    /// Slice flags.
+    #[error("{0}")]
+    Slice(String),
+}
+
+/// Where a run's inputs come from.
+#[derive(Debug, Clone, Default)]
+pub struct RunnerInputs {
+    /// Plant configuration folder or plant.toml; None: built in.
+    pub plant_config: Option<std::path::PathBuf>,
+    /// Runner configuration file; None: built in.
+    pub runner_config: Option<std::path::PathBuf>,
+    /// `ftp72` or a cycle CSV path.
+    pub cycle: String,
+    /// Slice start, s (None: 0).
+    pub t0_s: Option<f64>,
+    /// Slice end, s (None: the cycle's end, or t0 + duration).
+    pub t1_s: Option<f64>,
+    /// Slice length, s (instead of t1).
+    pub duration_s: Option<f64>,
+}
+
+/// A runner ready to step, with what its summary needs.
+pub struct RunnerSetup {
+    /// The runner.
+    pub runner: PlantRunner,
+    /// The SOC correction.
+    pub soc: SocCorrection,
+    /// Slice start, s.
+    pub t0_s: f64,
+    /// Slice end, s.
+    pub t1_s: f64,
+}
+
+/// The slice [t0, t1] from the flags, checked against the cycle's duration.
+pub fn slice_bounds(
+    t0: Option<f64>,
+    t1: Option<f64>,
+    duration: Option<f64>,
+    cycle_s: f64,
+) -> Result<(f64, f64), SetupError> {
+    let t0 = t0.unwrap_or(0.0);
+    let t1 = match (t1, duration) {
+        (Some(_), Some(_)) => {
+            return Err(SetupError::Slice(
+                "--t1 and --duration: give one of them".into(),
+            ))
+        }
+        (Some(t1), None) => t1,
+        (None, Some(d)) => t0 + d,
+        (None, None) => cycle_s,
+    };
+    if !(t0.is_finite() && t1.is_finite() && t0 >= 0.0 && t1 > t0 && t1 <= cycle_s + 1e-9) {
+        return Err(SetupError::Slice(format!(
+            "slice t0 = {t0} s, t1 = {t1} s: allowed 0 <= t0 < t1 <= {cycle_s} s (the cycle's duration)"
+        )));
+    }
+    Ok((t0, t1.min(cycle_s)))
+}
+
+impl RunnerSetup {
+    /// Loads the configurations and the cycle, slices it and builds the plant and its runner.
+    pub fn build(
+        inputs: &RunnerInputs,
+        run_tag: u32,
+        watchdog_steps: u64,
+    ) -> Result<Self, SetupError> {
+        let cfg = match &inputs.plant_config {
+            Some(p) => crate::config::PlantConfig::load(p)?,
+            None => crate::config::PlantConfig::builtin()?,
+        };
+        let runner_cfg = match &inputs.runner_config {
+            Some(p) => RunnerConfig::load(p)?,
+            None => RunnerConfig::builtin()?,
+        };
+        let full = crate::cycle::Cycle::resolve(&inputs.cycle)?;
+        let (t0_s, t1_s) =
+            slice_bounds(inputs.t0_s, inputs.t1_s, inputs.duration_s, full.duration_s())?;
+        let cycle = if t0_s == 0.0 && t1_s == full.duration_s() {
+            full
+        } else {
+            full.slice(t0_s, t1_s)
+        };
+        let plant = Plant::new(&cfg, cycle)?;
+        Ok(Self {
+            runner: PlantRunner::new(plant, run_tag, watchdog_steps),
+            soc: SocCorrection::from_config(runner_cfg.soc_correction, &cfg),
+            t0_s,
+            t1_s,
+        })
+    }
+}
