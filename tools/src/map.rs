@@ -354,6 +354,11 @@ struct JsonOut<'a> {
 
 /// The `--json` document.
 pub fn to_json(cal: &LinePressureCalibration, train: &GearTrain) -> serde_json::Value {
+    // Invariant: these plain structs of strings and finite floats always serialize.
+    serde_json::to_value(json_doc(cal, train)).expect("map JSON serializes")
+}
+
+fn json_doc<'a>(cal: &'a LinePressureCalibration, train: &'a GearTrain) -> JsonOut<'a> {
     let gears = train
         .gears
         .iter()
@@ -379,18 +384,16 @@ pub fn to_json(cal: &LinePressureCalibration, train: &GearTrain) -> serde_json::
     let existing_bar = cal
         .torque_grid_nm
         .iter()
-        .map(|&t| cal.existing_pa(t) / PA_PER_BAR)
+        .map(|&t| (cal.existing_pa(t) / PA_PER_BAR * BAR_RESOLUTION).round() / BAR_RESOLUTION)
         .collect();
-    let out = JsonOut {
+    JsonOut {
         gears,
         // The mode clutch sits between engine and input: it carries the input torque, N = 1.
         mode_clutch_torque_ratio: 1.0,
         torque_nm: &cal.torque_grid_nm,
         line_pressure_bar: JsonModes { ev, hev },
         existing_bar,
-    };
-    // Invariant: these plain structs of strings and finite floats always serialize.
-    serde_json::to_value(out).expect("map JSON serializes")
+    }
 }
 
 /// The human-readable report: ratios, N_i table, C_i values and the paper's Table 1.
@@ -623,7 +626,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         write_svg(svg, &cal)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&to_json(&cal, &train))?);
+        println!("{}", serde_json::to_string_pretty(&json_doc(&cal, &train))?);
     } else {
         print!("{}", report(&cal, &train));
         if !args.check {
