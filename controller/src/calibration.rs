@@ -387,6 +387,8 @@ pub struct ModeChangeCal {
     pub crank_timeout_s: f64,
     /// Mode clutch pressure at the start of the ramp, bar.
     pub mode_clutch_kiss_bar: f64,
+    /// Mode clutch capacity coefficient C_mode, N m per bar above the kiss point.
+    pub mode_clutch_capacity_nm_per_bar: f64,
     /// Engagement ramp rate, bar/s.
     pub mode_clutch_ramp_bar_per_s: f64,
     /// Motor-to-engine torque blend time, s.
@@ -433,8 +435,9 @@ pub struct LcsvCal {
     pub regulator_signal_kpa: Vec<f64>,
     /// Line pressure at each signal pressure, bar.
     pub regulator_line_bar: Vec<f64>,
-    /// Time constant of the line-pressure response the target leads by, s.
-    pub response_time_constant_s: f64,
+    /// Lag of element pressure behind the line-pressure target (sum of the first-order time
+    /// constants of regulator and element apply), s; the target leads a rising torque by it.
+    pub pressure_lag_s: f64,
 }
 
 /// `[tcu.eop]`: electric oil pump.
@@ -463,6 +466,10 @@ pub struct TcuCal {
     pub pmax_hold_s: f64,
     /// Least time between two shift starts, s.
     pub min_shift_interval_s: f64,
+    /// Factor on the estimated input torque the line pressure is set for.
+    pub torque_reserve_factor: f64,
+    /// On-coming element pressure ramp during a shift, bar/s.
+    pub oncoming_ramp_bar_per_s: f64,
     /// Shift lines.
     pub shift_schedule: ShiftScheduleCal,
     /// Solenoid characteristic.
@@ -731,6 +738,13 @@ impl ControllerCalibration {
         )?;
         check_positive(
             f,
+            "mode_change.mode_clutch_capacity_nm_per_bar",
+            m.mode_clutch_capacity_nm_per_bar,
+            1000.0,
+            "N m/bar",
+        )?;
+        check_positive(
+            f,
             "mode_change.mode_clutch_ramp_bar_per_s",
             m.mode_clutch_ramp_bar_per_s,
             10000.0,
@@ -779,6 +793,21 @@ impl ControllerCalibration {
             0.0,
             60.0,
             "s",
+        )?;
+        check_range(
+            f,
+            "tcu.torque_reserve_factor",
+            t.torque_reserve_factor,
+            1.0,
+            2.0,
+            "",
+        )?;
+        check_positive(
+            f,
+            "tcu.oncoming_ramp_bar_per_s",
+            t.oncoming_ramp_bar_per_s,
+            10000.0,
+            "bar/s",
         )?;
         self.validate_schedule(f)?;
 
@@ -830,8 +859,8 @@ impl ControllerCalibration {
 
         check_range(
             f,
-            "tcu.lcsv.response_time_constant_s",
-            l.response_time_constant_s,
+            "tcu.lcsv.pressure_lag_s",
+            l.pressure_lag_s,
             0.0,
             2.0,
             "s",

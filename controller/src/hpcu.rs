@@ -90,6 +90,9 @@ pub struct HpcuOutput {
     pub clutch_engaged: bool,
     /// Required vehicle power, W.
     pub required_power_w: f64,
+    /// While the mode clutch engages: the most torque it can pass at its commanded pressure,
+    /// C_mode (P_cmd - P_kiss), N m; 0 otherwise.
+    pub clutch_slip_torque_bound_nm: f64,
 }
 
 /// Calibration in SI, precomputed at start-up.
@@ -129,6 +132,7 @@ struct Params {
     clutch_kiss_pa: f64,
     clutch_ramp_pa_s: f64,
     clutch_full_pa: f64,
+    clutch_capacity_nm_per_pa: f64,
     blend_in_steps: u64,
     blend_out_steps: u64,
     release_steps: u64,
@@ -218,6 +222,7 @@ impl Hpcu {
             clutch_kiss_pa: m.mode_clutch_kiss_bar * 1e5,
             clutch_ramp_pa_s: m.mode_clutch_ramp_bar_per_s * 1e5,
             clutch_full_pa: cal.line_pressure.p_max_pa(),
+            clutch_capacity_nm_per_pa: m.mode_clutch_capacity_nm_per_bar * 1e-5,
             blend_in_steps: steps(m.blend_in_s).max(1),
             blend_out_steps: steps(m.blend_out_s).max(1),
             release_steps: steps(m.release_s),
@@ -397,7 +402,7 @@ impl Hpcu {
 
         // Input-torque demand, slew-limited (the line pressure is set for the slewed torque).
         let dmax = p.torque_rate_nm_s * dt;
-        let t_traction_target = if braking {
+        let t_traction_target = if wheel_demand_nm < 0.0 {
             // Regenerative part only; friction brakes take the rest below.
             let fade =
                 ((v - p.regen_zero_mps) / (p.regen_full_mps - p.regen_zero_mps)).clamp(0.0, 1.0);
@@ -442,7 +447,10 @@ impl Hpcu {
                 0.0
             }
             Coupling::Engaging => {
-                isg = self.isg_speed_loop(w_in - w_e, dt);
+                // Once locked the clutch holds the engine to the input; the ISG stops pushing.
+                if ModeClutchState::from_u32(s.mode_clutch_state) != ModeClutchState::Locked {
+                    isg = self.isg_speed_loop(w_in - w_e, dt);
+                }
                 (kiss_pa + ramp_pa_s * elapsed as f64 * STEP_S).min(full_pa)
             }
             Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => full_pa,
@@ -452,6 +460,11 @@ impl Hpcu {
             Coupling::Open | Coupling::Releasing => EngineRequest::Off,
             Coupling::Starting | Coupling::Engaging => EngineRequest::Start,
             Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => EngineRequest::Run,
+        };
+        let clutch_slip_torque_bound_nm = if self.coupling == Coupling::Engaging {
+            self.p.clutch_capacity_nm_per_pa * (clutch_pa - self.p.clutch_kiss_pa).max(0.0)
+        } else {
+            0.0
         };
         let clutch_engaged = matches!(
             self.coupling,
@@ -475,6 +488,7 @@ impl Hpcu {
             engine,
             clutch_engaged,
             required_power_w,
+            clutch_slip_torque_bound_nm,
         }
     }
 

@@ -12,8 +12,14 @@
 //! clutch engaged, the engine and ISG torque through it: T_in = T_m + T_e + T_isg. In HEV the mode
 //! clutch carries T_e + T_isg alone, which exceeds |T_in| while the motor generates, so the map is
 //! entered with T_map = max(|T_in|, |T_e + T_isg|). The regulator follows its target first-order
-//! (time constant tau); to keep capacity ahead of a rising torque the target is set for
-//! T_map + tau * max(dT_map/dt, 0), the torque the command reaches one tau later.
+//! and each element's pressure follows the line, both first-order, so element pressure lags a
+//! ramping target by the sum of their time constants, tau (calibration `pressure_lag_s`); to keep
+//! capacity ahead of a rising torque the target is set for T_map + tau * max(dT_map/dt, 0), the
+//! torque the command reaches tau later.
+//!
+//! The map is entered with k * that torque, k = `torque_reserve_factor` (a clamping reserve): the
+//! map's margin Pmargin = Phys + Pkiss leaves no reserve once the LCSV hysteresis has taken its
+//! Phys, which it does whenever the target rises.
 //!
 //! The target becomes LCSV current through the inverse VFS characteristic (vfs.rs).
 //!
@@ -70,6 +76,8 @@ pub struct Tcu {
     pmax_hold_steps: u64,
     min_shift_steps: u64,
     lead_s: f64,
+    oncoming_ramp_pa_s: f64,
+    reserve: f64,
     eop_d_m3_per_rev: f64,
     eop_min_rad_s: f64,
     eop_max_rad_s: f64,
@@ -107,7 +115,9 @@ impl Tcu {
             standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
             pmax_hold_steps: steps(c.tcu.pmax_hold_s),
             min_shift_steps: steps(c.tcu.min_shift_interval_s),
-            lead_s: c.tcu.lcsv.response_time_constant_s,
+            lead_s: c.tcu.lcsv.pressure_lag_s,
+            oncoming_ramp_pa_s: c.tcu.oncoming_ramp_bar_per_s * 1e5,
+            reserve: c.tcu.torque_reserve_factor,
             eop_d_m3_per_rev: eop.displacement_cc_per_rev * 1.0e-6,
             eop_min_rad_s: eop.min_speed_rpm * RPM_TO_RAD_S,
             eop_max_rad_s: eop.max_speed_rpm * RPM_TO_RAD_S,
@@ -180,36 +190,51 @@ impl Tcu {
             .map_or(u64::MAX, |k| step.saturating_sub(k));
         let shifting = s.gear != self.gear_cmd || plant_phase != ShiftPhase::None;
 
-        // Element pressures.
+        // Input torque the line pressure must hold.
+        let (t_in, t_map) = if h.clutch_engaged {
+            let through_clutch = h.engine_torque_nm + h.isg_torque_nm;
+            let t_in = h.motor_torque_nm + through_clutch;
+            let t_map = t_in
+                .abs()
+                .max(through_clutch.abs())
+                .max(h.motor_torque_nm.abs() + h.clutch_slip_torque_bound_nm);
+            (t_in, t_map)
+        } else {
+            (h.motor_torque_nm, h.motor_torque_nm.abs())
+        };
+        let _ = t_in;
+        let rate = ((t_map - self.last_t_map) / dt).max(0.0);
+        self.last_t_map = t_map;
+        let t_lookup = self.reserve * (t_map + self.lead_s * rate);
+
+        // Element pressures: the gear's elements fully applied (the plant caps them at line
+        // pressure); during a shift the on-coming ones ramp from the pressure that holds the
+        // present torque in the new gear, the off-going ones are held through the fill phase.
         let mut element = [0.0; MAX_ELEMENTS];
+        let oncoming_pa = if shifting {
+            let t = since_shift.min(u64::MAX / 2) as f64 * STEP_S;
+            (self.lp.optimal_pa(self.gear_cmd, false, t_lookup) + self.oncoming_ramp_pa_s * t)
+                .min(self.p_max_pa)
+        } else {
+            self.p_max_pa
+        };
+        let from = self.lp.engaged_slots(self.shift_from);
         for &slot in self.lp.engaged_slots(self.gear_cmd) {
             if slot < MAX_ELEMENTS {
-                element[slot] = self.p_max_pa;
+                element[slot] = if shifting && !from.contains(&slot) {
+                    oncoming_pa
+                } else {
+                    self.p_max_pa
+                };
             }
         }
         if shifting && matches!(plant_phase, ShiftPhase::None | ShiftPhase::Fill) {
-            for &slot in self.lp.engaged_slots(self.shift_from) {
+            for &slot in from {
                 if slot < MAX_ELEMENTS {
                     element[slot] = self.p_max_pa;
                 }
             }
         }
-
-        // Input torque the line pressure must hold.
-        let through_clutch = if h.clutch_engaged {
-            h.engine_torque_nm + h.isg_torque_nm
-        } else {
-            0.0
-        };
-        let t_in = h.motor_torque_nm + through_clutch;
-        let t_map = if h.clutch_engaged {
-            t_in.abs().max(through_clutch.abs())
-        } else {
-            t_in.abs()
-        };
-        let rate = ((t_map - self.last_t_map) / dt).max(0.0);
-        self.last_t_map = t_map;
-        let t_lookup = t_map + self.lead_s * rate;
 
         let pmax_hold = since_shift < self.pmax_hold_steps;
         let standstill = v < self.standstill_mps && accel <= 0.0;
