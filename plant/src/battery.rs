@@ -157,14 +157,25 @@ impl Battery {
         self.resistance.eval(soc)
     }
 
+    /// Open-circuit voltage and internal resistance at SOC, (V, ohm).
+    #[inline]
+    pub fn ocv_and_resistance(&self, soc: f64) -> (f64, f64) {
+        (self.ocv.eval(soc), self.resistance.eval(soc))
+    }
+
     /// Power the battery can deliver now, W (>= 0).
     #[inline]
     pub fn max_discharge_w(&self, soc: f64) -> f64 {
+        let (e, r) = self.ocv_and_resistance(soc);
+        self.max_discharge_at_w(soc, e, r)
+    }
+
+    /// Discharge limit for a known E and R, W.
+    #[inline]
+    pub fn max_discharge_at_w(&self, soc: f64, e: f64, r: f64) -> f64 {
         if soc <= self.p.soc_min {
             return 0.0;
         }
-        let e = self.ocv_v(soc);
-        let r = self.resistance_ohm(soc);
         let umin = self.p.min_voltage_v;
         let by_voltage = (umin * (e - umin) / r).max(0.0);
         self.p.max_discharge_power_w.min(by_voltage)
@@ -173,11 +184,16 @@ impl Battery {
     /// Power the battery can accept now, W (>= 0).
     #[inline]
     pub fn max_charge_w(&self, soc: f64) -> f64 {
+        let (e, r) = self.ocv_and_resistance(soc);
+        self.max_charge_at_w(soc, e, r)
+    }
+
+    /// Charge limit for a known E and R, W.
+    #[inline]
+    pub fn max_charge_at_w(&self, soc: f64, e: f64, r: f64) -> f64 {
         if soc >= self.p.soc_max {
             return 0.0;
         }
-        let e = self.ocv_v(soc);
-        let r = self.resistance_ohm(soc);
         let umax = self.p.max_voltage_v;
         let by_voltage = (umax * (umax - e) / r).max(0.0);
         self.p.max_charge_power_w.min(by_voltage)
@@ -187,8 +203,12 @@ impl Battery {
     /// matched-load maximum E^2 / (4 R) is clamped to it.
     #[inline]
     pub fn current_a(&self, soc: f64, power_w: f64) -> f64 {
-        let e = self.ocv_v(soc);
-        let r = self.resistance_ohm(soc);
+        let (e, r) = self.ocv_and_resistance(soc);
+        Self::current_at_a(e, r, power_w)
+    }
+
+    #[inline]
+    fn current_at_a(e: f64, r: f64, power_w: f64) -> f64 {
         let disc = (e * e - 4.0 * r * power_w).max(0.0);
         (e - disc.sqrt()) / (2.0 * r)
     }
@@ -196,9 +216,21 @@ impl Battery {
     /// Delivers terminal power P for dt and updates SOC, voltage and current.
     #[inline]
     pub fn step(&self, s: &mut BatteryState, power_w: f64, dt_s: f64) -> BatteryOutput {
-        let e = self.ocv_v(s.soc);
-        let r = self.resistance_ohm(s.soc);
-        let i = self.current_a(s.soc, power_w);
+        let (e, r) = self.ocv_and_resistance(s.soc);
+        self.step_at(s, power_w, dt_s, e, r)
+    }
+
+    /// [`Battery::step`] with E and R already evaluated at the state's SOC.
+    #[inline]
+    pub fn step_at(
+        &self,
+        s: &mut BatteryState,
+        power_w: f64,
+        dt_s: f64,
+        e: f64,
+        r: f64,
+    ) -> BatteryOutput {
+        let i = Self::current_at_a(e, r, power_w);
         s.current_a = i;
         s.voltage_v = e - i * r;
         s.soc -= i * dt_s / self.capacity_as;

@@ -183,6 +183,10 @@ pub struct NumericsParams {
     pub capacity_tolerance_nm: f64,
     /// Pump drag on the input shaft ramps in linearly below this speed, rad/s.
     pub drag_regularization_rad_s: f64,
+    /// A free shaft slower than this is at rest, rad/s (ends decays before subnormal numbers).
+    pub rest_speed_rad_s: f64,
+    /// A pressure within this of its target takes the target, Pa (same reason).
+    pub pressure_snap_pa: f64,
 }
 
 impl NumericsParams {
@@ -190,7 +194,9 @@ impl NumericsParams {
         let c = Check::new(file, "numerics");
         c.positive("lock_slip_tolerance_rad_s", self.lock_slip_tolerance_rad_s)?;
         c.non_negative("capacity_tolerance_nm", self.capacity_tolerance_nm)?;
-        c.positive("drag_regularization_rad_s", self.drag_regularization_rad_s)
+        c.positive("drag_regularization_rad_s", self.drag_regularization_rad_s)?;
+        c.within("rest_speed_rad_s", self.rest_speed_rad_s, 0.0, 1.0e-3)?;
+        c.within("pressure_snap_pa", self.pressure_snap_pa, 0.0, 1.0)
     }
 }
 

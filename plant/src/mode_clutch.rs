@@ -37,14 +37,23 @@ impl ModeClutchParams {
 pub struct PressureFollower {
     rise: f64,
     fall: f64,
+    snap_pa: f64,
 }
 
 impl PressureFollower {
-    /// A follower for step dt.
-    pub fn new(fill_time_constant_s: f64, exhaust_time_constant_s: f64, dt_s: f64) -> Self {
+    /// A follower for step dt. Within `snap_pa` of its target the pressure takes the target, so
+    /// that an exponential decay ends at zero instead of in subnormal numbers (which cost the
+    /// CPU about a hundred cycles per operation).
+    pub fn new(
+        fill_time_constant_s: f64,
+        exhaust_time_constant_s: f64,
+        dt_s: f64,
+        snap_pa: f64,
+    ) -> Self {
         Self {
             rise: 1.0 - (-dt_s / fill_time_constant_s).exp(),
             fall: 1.0 - (-dt_s / exhaust_time_constant_s).exp(),
+            snap_pa,
         }
     }
 
@@ -57,9 +66,13 @@ impl PressureFollower {
         } else {
             self.fall
         };
-        (pressure_pa + a * (target - pressure_pa))
-            .min(line_pa)
-            .max(0.0)
+        let p = pressure_pa + a * (target - pressure_pa);
+        let p = if (p - target).abs() <= self.snap_pa {
+            target
+        } else {
+            p
+        };
+        p.min(line_pa).max(0.0)
     }
 }
 
@@ -69,7 +82,7 @@ mod tests {
 
     #[test]
     fn pressure_rises_first_order_and_is_capped_by_line_pressure() {
-        let f = PressureFollower::new(0.05, 0.03, 1e-3);
+        let f = PressureFollower::new(0.05, 0.03, 1e-3, 1e-6);
         let mut p = 0.0;
         for _ in 0..50 {
             p = f.step(p, 10e5, 16e5);
@@ -81,5 +94,16 @@ mod tests {
         }
         assert!(p <= 6e5 && p > 5.99e5);
         assert_eq!(f.step(8e5, 10e5, 5e5), 5e5);
+    }
+
+    #[test]
+    fn a_decay_to_zero_ends_at_zero_not_in_subnormals() {
+        let f = PressureFollower::new(0.05, 0.03, 1e-3, 1e-6);
+        let mut p = 16e5;
+        for _ in 0..100_000 {
+            p = f.step(p, 0.0, 16e5);
+            assert!(p == 0.0 || p.is_normal());
+        }
+        assert_eq!(p, 0.0);
     }
 }

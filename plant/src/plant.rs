@@ -89,6 +89,7 @@ pub struct Plant {
     cycle: Cycle,
     tol: ChainTolerances,
     drag_regularization_rad_s: f64,
+    rest_speed_rad_s: f64,
     total_steps: u64,
 
     k: u64,
@@ -96,6 +97,8 @@ pub struct Plant {
     driver_state: DriverState,
     engine_state: EngineStateVars,
     battery_state: BatteryState,
+    /// E (V) and R (ohm) at the present SOC, and the power limits there (discharge, charge), W.
+    battery_now: [f64; 4],
     hyd: HydraulicsOutput,
     element_pressure_pa: [f64; MAX_ELEMENTS],
     mode_clutch_pressure_pa: f64,
@@ -147,7 +150,12 @@ impl Plant {
         let engine = Engine::new(&p.engine, &cfg.engine_bsfc, &cfg.engine_max_torque)?;
         let motor = Motor::new(&p.motor, &cfg.motor_efficiency, &cfg.motor_max_torque)?;
         let battery = Battery::new(&p.battery)?;
-        let transmission = Transmission::new(&gear_train, &p.transmission, dt_s)?;
+        let transmission = Transmission::new(
+            &gear_train,
+            &p.transmission,
+            dt_s,
+            p.numerics.pressure_snap_pa,
+        )?;
         let shift = ShiftState::new(&transmission, p.transmission.initial_gear);
         let hydraulics = Hydraulics::new(&cfg.hydraulics);
         let driver = Driver::new(&p.driver, &p.vehicle);
@@ -169,6 +177,7 @@ impl Plant {
                 p.mode_clutch.fill_time_constant_s,
                 p.mode_clutch.exhaust_time_constant_s,
                 dt_s,
+                p.numerics.pressure_snap_pa,
             ),
             hyd: hydraulics.output(),
             transmission,
@@ -179,6 +188,7 @@ impl Plant {
                 capacity_nm: p.numerics.capacity_tolerance_nm,
             },
             drag_regularization_rad_s: p.numerics.drag_regularization_rad_s,
+            rest_speed_rad_s: p.numerics.rest_speed_rad_s,
             total_steps,
             k: 0,
             chain: ChainState {
@@ -189,6 +199,7 @@ impl Plant {
             driver_state: DriverState::default(),
             engine_state: EngineStateVars::default(),
             battery_state,
+            battery_now: [0.0; 4],
             element_pressure_pa: [0.0; MAX_ELEMENTS],
             mode_clutch_pressure_pa: 0.0,
             input_inertia_kgm2: 0.0,
@@ -203,6 +214,7 @@ impl Plant {
             totals: Totals::new(battery_state.soc, p.transmission.slip_event_log_capacity),
         };
         plant.input_inertia_kgm2 = plant.inertias()[1];
+        plant.refresh_battery();
         plant
             .driver
             .step(&mut plant.driver_state, &plant.cycle, 0.0, 0.0, 0.0);
@@ -231,6 +243,17 @@ impl Plant {
         let v = self.vehicle.speed_mps(self.chain.speed_rad_s[2]);
         self.driver
             .step(&mut self.driver_state, &self.cycle, 0.0, v, 0.0);
+    }
+
+    fn refresh_battery(&mut self) {
+        let soc = self.battery_state.soc;
+        let (e, r) = self.battery.ocv_and_resistance(soc);
+        self.battery_now = [
+            e,
+            r,
+            self.battery.max_discharge_at_w(soc, e, r),
+            self.battery.max_charge_at_w(soc, e, r),
+        ];
     }
 
     fn inertias(&self) -> [f64; drivetrain::BODIES] {
@@ -301,8 +324,8 @@ impl Plant {
             soc,
             battery_voltage_v: self.battery_state.voltage_v,
             battery_current_a: self.battery_state.current_a,
-            battery_max_discharge_w: self.battery.max_discharge_w(soc),
-            battery_max_charge_w: self.battery.max_charge_w(soc),
+            battery_max_discharge_w: self.battery_now[2],
+            battery_max_charge_w: self.battery_now[3],
             line_pressure_pa: self.hyd.line_pressure_pa,
             atf_temp_c: self.hyd.atf_temp_c,
             mop_flow_m3_s: self.hyd.mop_flow_m3_s,
@@ -396,10 +419,8 @@ impl Plant {
             .output(&self.engine_state, c.engine_torque_nm, w0[0]);
         let isg = self.isg.step(c.isg_torque_nm, w0[0]);
         let mut mot = self.motor.step(c.motor_torque_nm, w0[1]);
-        let soc = self.battery_state.soc;
+        let [ocv_v, r_ohm, p_dis, p_chg] = self.battery_now;
         let p_other = isg.electric_power_w + self.hyd.eop_electric_power_w;
-        let p_dis = self.battery.max_discharge_w(soc);
-        let p_chg = self.battery.max_charge_w(soc);
         if mot.electric_power_w > 0.0 && mot.electric_power_w + p_other > p_dis {
             let scale = ((p_dis - p_other) / mot.electric_power_w).clamp(0.0, 1.0);
             mot = self.motor.step(mot.torque_nm * scale, w0[1]);
@@ -458,10 +479,22 @@ impl Plant {
             engine_stop_j = 0.5 * inertia[0] * w * w;
             self.chain.speed_rad_s[0] = 0.0;
         }
+        // Shafts creeping to rest (drag ramps make the decay exponential) end at zero rather
+        // than in subnormal numbers; the last kinetic energy goes to the drag that stopped them.
+        let mut rest_j = [0.0; drivetrain::BODIES];
+        for (i, w) in self.chain.speed_rad_s.iter_mut().enumerate() {
+            if *w != 0.0 && w.abs() < self.rest_speed_rad_s {
+                rest_j[i] = 0.5 * inertia[i] * *w * *w;
+                *w = 0.0;
+            }
+        }
 
         // 6. Battery.
         let p_batt = mot.electric_power_w + isg.electric_power_w + self.hyd.eop_electric_power_w;
-        let bo = self.battery.step(&mut self.battery_state, p_batt, dt);
+        let bo = self
+            .battery
+            .step_at(&mut self.battery_state, p_batt, dt, ocv_v, r_ohm);
+        self.refresh_battery();
 
         // 7. Books.
         let wm = out.mean_speed_rad_s;
@@ -480,17 +513,17 @@ impl Plant {
             let e = &mut self.totals.energy;
             e.fuel_j += fuel_j;
             e.engine_work_j += engine_work;
-            e.engine_loss_j += fuel_j - engine_work + engine_stop_j;
+            e.engine_loss_j += fuel_j - engine_work + engine_stop_j + rest_j[0];
             e.isg_work_j += isg_work;
             e.isg_loss_j += isg.electric_power_w * dt - isg_work;
             e.motor_work_j += motor_work;
             e.motor_loss_j += mot.electric_power_w * dt - motor_work;
-            e.mop_j += drag * wm[1] * dt;
+            e.mop_j += drag * wm[1] * dt + rest_j[1];
             e.eop_j += self.hyd.eop_electric_power_w * dt;
             e.aero_j += t_aero * wm[2] * dt;
             e.grade_j += t_grade * wm[2] * dt;
             e.brake_j += ground * brake_share;
-            e.rolling_j += ground * (1.0 - brake_share);
+            e.rolling_j += ground * (1.0 - brake_share) + rest_j[2];
             e.mode_clutch_slip_j += out.dissipated_j[MODE_CLUTCH];
             e.gearbox_slip_j += out.dissipated_j[GEARBOX];
             e.battery_chemical_j += bo.chemical_power_w * dt;
@@ -577,6 +610,7 @@ impl Plant {
             self.chain = ChainState::default();
             if !self.battery_state.soc.is_finite() {
                 self.battery_state = self.battery.initial_state();
+                self.refresh_battery();
             }
             self.element_pressure_pa = [0.0; MAX_ELEMENTS];
             self.mode_clutch_pressure_pa = 0.0;

@@ -190,8 +190,56 @@ impl Totals {
         }
     }
 
+    /// The energy books as name -> J (the [`EnergyBooks`] field names, plus `residual_j`), for
+    /// summaries. Allocates; not for the step.
+    pub fn energy_by_sink_j(&self) -> std::collections::BTreeMap<String, f64> {
+        let mut m = std::collections::BTreeMap::new();
+        if let Ok(serde_json::Value::Object(fields)) = serde_json::to_value(self.energy) {
+            for (k, v) in fields {
+                if let Some(x) = v.as_f64() {
+                    m.insert(k, x);
+                }
+            }
+        }
+        m.insert("residual_j".to_string(), self.energy.residual_j());
+        m
+    }
+
     /// Fuel volume, L, for a density in g/L.
     pub fn fuel_l(&self, density_g_per_l: f64) -> f64 {
         self.fuel_g / density_g_per_l
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slip_log_is_bounded_and_counts_beyond_its_capacity() {
+        let mut t = Totals::new(0.6, 2);
+        let ev = SlipEvent {
+            time_s: 1.0,
+            step: 1000,
+            element: 1,
+            gear: 1,
+        };
+        for _ in 0..5 {
+            t.record_slip(ev);
+        }
+        assert_eq!(t.slip_events, 5);
+        assert_eq!(t.slip_log.len(), 2);
+        assert_eq!(t.slip_log.capacity(), 2);
+    }
+
+    #[test]
+    fn energy_by_sink_names_every_book_and_the_residual() {
+        let mut t = Totals::new(0.6, 1);
+        t.energy.mop_j = 12.0;
+        t.energy.fuel_j = 20.0;
+        let m = t.energy_by_sink_j();
+        assert_eq!(m["mop_j"], 12.0);
+        assert_eq!(m["eop_j"], 0.0);
+        assert_eq!(m["residual_j"], 8.0);
     }
 }

@@ -120,7 +120,12 @@ fn too_many(what: &str, n: usize, max: usize) -> ConfigError {
 
 impl Transmission {
     /// Copies the lever-analysis results into fixed arrays.
-    pub fn new(gt: &GearTrain, p: &TransmissionParams, dt_s: f64) -> Result<Self, ConfigError> {
+    pub fn new(
+        gt: &GearTrain,
+        p: &TransmissionParams,
+        dt_s: f64,
+        pressure_snap_pa: f64,
+    ) -> Result<Self, ConfigError> {
         if gt.elements.len() > MAX_ELEMENTS {
             return Err(too_many("element", gt.elements.len(), MAX_ELEMENTS));
         }
@@ -164,6 +169,7 @@ impl Transmission {
                 p.fill_time_constant_s,
                 p.exhaust_time_constant_s,
                 dt_s,
+                pressure_snap_pa,
             ),
             initial_gear: p.initial_gear,
         };
