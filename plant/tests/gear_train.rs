@@ -479,3 +479,20 @@ fn reverse_number_must_match_a_reversing_chart_entry() {
     let e = bad(&replace_once("number = -1", "number = 7"));
     assert_names(&e, &["gear[6] (R).number", "reverse"]);
 }
+
+#[test]
+fn one_way_clutch_must_parallel_a_brake_on_its_shaft() {
+    let e = bad(&replace_once(
+        "parallel_to = \"LR\"",
+        "parallel_to = \"OD\"",
+    ));
+    assert_names(
+        &e,
+        &["one_way_clutch[0].parallel_to", "OD", "brake on shaft C_BD"],
+    );
+    let e = bad(&replace_once(
+        "parallel_to = \"LR\"",
+        "parallel_to = \"XX\"",
+    ));
+    assert_names(&e, &["one_way_clutch[0].parallel_to", "unknown element"]);
+}

@@ -80,7 +80,11 @@ pub enum MapError {
 
 /// The default calibration path inside this repository.
 pub fn default_calibration_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../controller/calibration/line_pressure.toml")
+    let tools = Path::new(env!("CARGO_MANIFEST_DIR"));
+    tools
+        .parent()
+        .unwrap_or(tools)
+        .join("controller/calibration/line_pressure.toml")
 }
 
 /// The built-in gear train and regulator limits.
