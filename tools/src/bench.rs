@@ -320,7 +320,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
         let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
         let mut m = Map::new();
         m.insert("run_dir".into(), json!(dir.display().to_string()));
-        m.insert("steps".into(), json!(steps));
+        m.insert("steps".into(), json!(steps as u64));
         m.insert("wall_s".into(), json!(wall_s));
         m.insert("steps_per_s".into(), json!(steps_per_s));
         m.insert(
@@ -415,7 +415,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
         m.insert("run_dir".into(), json!(dir.display().to_string()));
         m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
         m.insert("duration_s".into(), json!(budget.realtime_s));
-        m.insert("steps".into(), json!(steps));
+        m.insert("steps".into(), json!(steps as u64));
         m.insert("wall_s".into(), json!(wall_s));
         m.insert("loop_rate_hz".into(), json!(steps / wall_s));
         m.insert(
@@ -701,7 +701,9 @@ mod tests {
 
     #[test]
     fn utc_stamp_formats_the_civil_date() {
-        let t = SystemTime::UNIX_EPOCH + Duration::from_secs(1_781_318_400 + 3_723);
+        let t = SystemTime::UNIX_EPOCH + Duration::from_secs(1_781_308_800 + 3_723);
         assert_eq!(utc_stamp(t), "20260613-010203");
+        let leap = SystemTime::UNIX_EPOCH + Duration::from_secs(1_709_164_800);
+        assert_eq!(utc_stamp(leap), "20240229-000000");
     }
 }

@@ -487,7 +487,7 @@ mod tests {
     fn worst_finding_decides_the_verdict() {
         let ok = finding("a", Grade::Ok, String::new(), "x");
         let fail = finding("b", Grade::Fail, String::new(), "x");
-        assert!(verdict(&[ok.clone()]).starts_with("fit"));
+        assert!(verdict(std::slice::from_ref(&ok)).starts_with("fit"));
         assert!(verdict(&[ok, fail]).starts_with("not fit"));
     }
 }

@@ -81,6 +81,7 @@ pub fn write_svg(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(16)
+        .margin_right(40)
         .x_label_area_size(44)
         .y_label_area_size(70)
         .build_cartesian_2d(0f64..x_max, (y_lo..y_hi).log_scale())
