@@ -9,10 +9,12 @@
 //! tooth counts and geometry come from `plant/config/gear_train.toml`; nothing about the A6MF2H
 //! is in code.
 
+pub mod dynamics;
 pub mod friction;
 pub mod gear_train;
 pub mod lever;
 pub mod planetary;
+pub mod shift;
 
 pub use friction::{ElementKind, FrictionElement, FrictionGeometry, RegulatorLimits, PA_PER_BAR};
 pub use gear_train::{
