@@ -369,6 +369,21 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 flat(&mut m, key, &p);
             }
         }
+        // The same comparison on medians only: the loop's own per-step parts against the
+        // limit's, which separates the loop's overhead from the host's stalls in the mean.
+        let med = |k: &str| m.get(k).and_then(Value::as_f64);
+        m.insert(
+            "ratio_of_medians".into(),
+            match (
+                med("turnaround_p50_us"),
+                med("plant_step_p50_us"),
+                rtt,
+                cost,
+            ) {
+                (Some(t), Some(p), Some(a), Some(b)) => json!((t + p) / (a + b)),
+                _ => Value::Null,
+            },
+        );
         report.insert("lockstep".into(), Value::Object(m));
         for (tag, h) in r.hists {
             if let Some(tag) = [
@@ -489,6 +504,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
         }
     }
 
+    report.insert("goals".into(), goals(&report));
     report.insert("wall_s".into(), json!(t0.elapsed().as_secs_f64()));
     write_outputs(&out, started, &kept, &report)?;
     let table = render_table(&report);
@@ -503,6 +519,32 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// The goals, each as met / not met / null when a part did not run. Reported, never
+/// asserted.
+fn goals(report: &Map<String, Value>) -> Value {
+    let num = |part: &str, key: &str| {
+        report
+            .get(part)
+            .and_then(|p| p.get(key))
+            .and_then(Value::as_f64)
+    };
+    let cmp = |v: Option<bool>| v.map(Value::Bool).unwrap_or(Value::Null);
+    json!({
+        "lockstep_ratio_max": LOCKSTEP_RATIO_GOAL,
+        "lockstep_within_ratio": cmp(num("lockstep", "ratio_to_limit").map(|r| r <= LOCKSTEP_RATIO_GOAL)),
+        "overruns_within_timer_baseline": cmp(
+            num("realtime", "overruns").zip(num("host", "timer_late_over_period")).map(|(o, t)| o <= t)
+        ),
+        "turnaround_p99_max_us": TURNAROUND_P99_GOAL_US,
+        "turnaround_p99_within": cmp(num("realtime", "turnaround_p99_us").map(|t| t < TURNAROUND_P99_GOAL_US)),
+    })
+}
+
+/// Goal: lockstep per-step time within this factor of (RTT p50 + step p50).
+const LOCKSTEP_RATIO_GOAL: f64 = 1.3;
+/// Goal: real-time turnaround p99 below this, us.
+const TURNAROUND_P99_GOAL_US: f64 = 100.0;
 
 /// Adds `<prefix>_p50_us` .. `<prefix>_max_us` flat keys beside the nested object.
 fn flat(m: &mut Map<String, Value>, prefix: &str, p: &Percentiles) {
