@@ -292,6 +292,7 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     let mut lateness = LatencyHistogram::new("tick_lateness");
     let mut stale = 0u64;
     let mut overruns = 0u64;
+    let (mut overrun_run, mut longest_overrun_run) = (0u64, 0u64);
     let watchdog_ns = args.watchdog_ms * 1_000_000;
     let hold_ns = args.failsafe_hold_ms * 1_000_000;
     let budget_ns = args.budget_us * 1_000;
@@ -411,6 +412,10 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
         step_exec.record(t_done - t_exec);
         if realtime && t_done > deadline_k + STEP_NS {
             overruns += 1;
+            overrun_run += 1;
+            longest_overrun_run = longest_overrun_run.max(overrun_run);
+        } else {
+            overrun_run = 0;
         }
         progress.store(k + 1, Ordering::Relaxed);
     }
@@ -428,7 +433,9 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     info.exit_detail = exit_detail;
     info.stale_commands = stale;
     if overruns > 0 {
-        eprintln!("hil-plant: {overruns} step(s) overran their 1 ms period");
+        eprintln!(
+            "hil-plant: {overruns} step(s) overran their 1 ms period (longest run {longest_overrun_run})"
+        );
     }
     let hists = [&turnaround, &cmd_delivery, &step_exec, &lateness];
     finish(&args, runner, writer, info, &soc, &hists, code)
