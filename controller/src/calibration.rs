@@ -397,6 +397,8 @@ pub struct ModeChangeCal {
     pub blend_out_s: f64,
     /// Clutch release time before the engine stops, s.
     pub release_s: f64,
+    /// Least time the engine stays off before it is started again, s.
+    pub restart_delay_s: f64,
 }
 
 /// `[ems]`: engine management.
@@ -753,6 +755,14 @@ impl ControllerCalibration {
         check_positive(f, "mode_change.blend_in_s", m.blend_in_s, 10.0, "s")?;
         check_positive(f, "mode_change.blend_out_s", m.blend_out_s, 10.0, "s")?;
         check_range(f, "mode_change.release_s", m.release_s, 0.0, 10.0, "s")?;
+        check_range(
+            f,
+            "mode_change.restart_delay_s",
+            m.restart_delay_s,
+            0.0,
+            60.0,
+            "s",
+        )?;
 
         let e = &self.ems;
         check_positive(

@@ -136,6 +136,7 @@ struct Params {
     blend_in_steps: u64,
     blend_out_steps: u64,
     release_steps: u64,
+    restart_delay_steps: u64,
 }
 
 fn steps(s: f64) -> u64 {
@@ -226,6 +227,7 @@ impl Hpcu {
             blend_in_steps: steps(m.blend_in_s).max(1),
             blend_out_steps: steps(m.blend_out_s).max(1),
             release_steps: steps(m.release_s),
+            restart_delay_steps: steps(m.restart_delay_s),
         };
         Ok(Self {
             p,
@@ -334,7 +336,7 @@ impl Hpcu {
         let elapsed = step.saturating_sub(self.phase_start);
         match self.coupling {
             Coupling::Open => {
-                if want_engine {
+                if want_engine && elapsed >= p.restart_delay_steps {
                     self.enter(Coupling::Starting, step);
                     self.sync_since = None;
                     self.isg_integral = 0.0;
@@ -461,7 +463,8 @@ impl Hpcu {
             Coupling::Starting | Coupling::Engaging => EngineRequest::Start,
             Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => EngineRequest::Run,
         };
-        let clutch_slip_torque_bound_nm = if self.coupling == Coupling::Engaging {
+        let slipping = ModeClutchState::from_u32(s.mode_clutch_state) != ModeClutchState::Locked;
+        let clutch_slip_torque_bound_nm = if self.coupling == Coupling::Engaging && slipping {
             self.p.clutch_capacity_nm_per_pa * (clutch_pa - self.p.clutch_kiss_pa).max(0.0)
         } else {
             0.0
