@@ -483,7 +483,11 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> any
         b.finish_and_clear();
     }
     if ctrl_status.is_none() {
-        // The controller leaves once the plant's publisher is gone; give it a moment.
+        // The controller leaves once the plant's publisher is gone; give it a moment. A plant
+        // that never connected leaves it nothing to notice, so it is told to stop.
+        if !connected.load(Ordering::Relaxed) {
+            send_signal(&ctrl, libc::SIGTERM);
+        }
         ctrl_status = wait_timeout(&mut ctrl, Duration::from_secs(3))?;
         if ctrl_status.is_none() {
             problems.push("hil-controller did not exit after the plant; terminated".into());

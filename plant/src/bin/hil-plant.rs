@@ -428,6 +428,12 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     if args.progress {
         println!("progress {} {}", runner.step_index(), runner.total_steps());
     }
+    let episodes = runner.failsafe_record().episodes;
+    if code == 0 && episodes > 0 {
+        // The cycle completed, but part of it ran without the controller: not a clean run.
+        eprintln!("hil-plant: {episodes} fail-safe episode(s) during the run");
+        code = EXIT_FAULT;
+    }
     info.wall_s = wall_s;
     info.exit_reason = exit_reason;
     info.exit_detail = exit_detail;
