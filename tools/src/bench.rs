@@ -320,6 +320,11 @@ pub fn main(args: Args) -> Result<ExitCode> {
         let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
         let mut m = Map::new();
         m.insert("run_dir".into(), json!(dir.display().to_string()));
+        m.insert("exit_code".into(), json!(r.exit_code));
+        m.insert(
+            "exit_reason".into(),
+            r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
+        );
         m.insert("steps".into(), json!(steps as u64));
         m.insert("wall_s".into(), json!(wall_s));
         m.insert("steps_per_s".into(), json!(steps_per_s));
@@ -428,6 +433,11 @@ pub fn main(args: Args) -> Result<ExitCode> {
         let (overruns, overruns_source) = r.overruns();
         let mut m = Map::new();
         m.insert("run_dir".into(), json!(dir.display().to_string()));
+        m.insert("exit_code".into(), json!(r.exit_code));
+        m.insert(
+            "exit_reason".into(),
+            r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
+        );
         m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
         m.insert("duration_s".into(), json!(budget.realtime_s));
         m.insert("steps".into(), json!(steps as u64));

@@ -28,6 +28,8 @@ pub struct RunResult {
     pub stderr: String,
     /// Wall time of the whole command (process start-up included).
     pub elapsed: Duration,
+    /// Exit code of `hil run` (0 = a clean run).
+    pub exit_code: Option<i32>,
 }
 
 impl RunResult {
@@ -66,6 +68,14 @@ impl RunResult {
 
     /// Longest run of consecutive overrunning steps, when the server reports it.
     pub fn longest_overrun_run(&self) -> Option<u64> {
+        if let Some(v) = longest_run_from_stderr(&self.stderr) {
+            return Some(v);
+        }
+        if self.summary.get("pacing").and_then(Value::as_str) == Some("realtime")
+            && overruns_from_stderr(&self.stderr).is_none()
+        {
+            return Some(0);
+        }
         for key in [
             "max_consecutive_overruns",
             "longest_overrun_run",
@@ -94,6 +104,18 @@ pub fn overruns_from_stderr(stderr: &str) -> Option<u64> {
         let (n, tail) = rest.split_once(' ')?;
         tail.starts_with("step(s) overran")
             .then(|| n.parse().ok())?
+    })
+}
+
+/// Parses the "(longest run N)" part of hil-plant's overrun line.
+pub fn longest_run_from_stderr(stderr: &str) -> Option<u64> {
+    stderr.lines().find_map(|l| {
+        let l = l.trim();
+        if !(l.starts_with("hil-plant: ") && l.contains("step(s) overran")) {
+            return None;
+        }
+        let rest = l.split_once("(longest run ")?.1;
+        rest.trim_end_matches(')').trim().parse().ok()
     })
 }
 
@@ -151,15 +173,17 @@ pub fn hil_run(exe: &Path, req: &RunRequest) -> Result<RunResult> {
         .with_context(|| format!("running {} run", exe.display()))?;
     let elapsed = t0.elapsed();
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    if !out.status.success() {
+    let summary_path = req.dir.join("summary.json");
+    // A run that ended in a fault (e.g. a fail-safe episode on a loaded host) still wrote its
+    // summary and histograms: report it with its exit status rather than fail the bench.
+    if !out.status.success() && !summary_path.exists() {
         bail!(
-            "hil run --pacing {} exited with {}: {}",
+            "hil run --pacing {} exited with {} and wrote no summary: {}",
             req.pacing,
             out.status,
             stderr.trim()
         );
     }
-    let summary_path = req.dir.join("summary.json");
     let summary: Value = match std::fs::read_to_string(&summary_path) {
         Ok(s) => serde_json::from_str(&s)
             .with_context(|| format!("{} is not JSON", summary_path.display()))?,
@@ -177,6 +201,7 @@ pub fn hil_run(exe: &Path, req: &RunRequest) -> Result<RunResult> {
         hists,
         stderr,
         elapsed,
+        exit_code: out.status.code(),
     })
 }
 
@@ -189,5 +214,9 @@ mod tests {
         let e = "hil-plant: pinned to core 0\nhil-plant: 17 step(s) overran their 1 ms period\n";
         assert_eq!(overruns_from_stderr(e), Some(17));
         assert_eq!(overruns_from_stderr("hil-plant: pinned to core 0"), None);
+        let e = "hil-plant: 17 step(s) overran their 1 ms period (longest run 4)\n";
+        assert_eq!(overruns_from_stderr(e), Some(17));
+        assert_eq!(longest_run_from_stderr(e), Some(4));
+        assert_eq!(longest_run_from_stderr("hil-plant: pinned to core 0"), None);
     }
 }
