@@ -19,6 +19,10 @@
 //! J (w1^2 - w0^2) / 2 = T dt (w0 + w1) / 2 exactly, so every power is booked with the step's mean
 //! speed and the energy books close to rounding.
 
+// The solver indexes several per-body and per-coupling arrays with the same index; iterator
+// zips over four arrays would hide the physics.
+#![allow(clippy::needless_range_loop)]
+
 /// Number of bodies in the chain.
 pub const BODIES: usize = 3;
 /// Coupling index of the mode clutch.

@@ -11,6 +11,7 @@
 //! 6. battery: terminal power of motor, ISG and EOP; SOC;
 //! 7. books, events (slip, shifts, mode changes), engine state and shift phase transitions;
 //! 8. driver: pedals for t_{k+1}.
+//!
 //! The step neither allocates nor fails: non-finite command fields count as zero here (the
 //! runner rejects such commands before they arrive), and a state that goes non-finite is reset
 //! to rest, flagged and counted.
@@ -101,7 +102,9 @@ pub struct Plant {
     battery_now: [f64; 4],
     hyd: HydraulicsOutput,
     element_pressure_pa: [f64; MAX_ELEMENTS],
+    element_stroke: [f64; MAX_ELEMENTS],
     mode_clutch_pressure_pa: f64,
+    mode_clutch_stroke: f64,
     shift: ShiftState,
     last: LastStep,
     accel_mps2: f64,
@@ -176,6 +179,7 @@ impl Plant {
             mode_clutch_follower: PressureFollower::new(
                 p.mode_clutch.fill_time_constant_s,
                 p.mode_clutch.exhaust_time_constant_s,
+                p.mode_clutch.piston_stroke_time_s,
                 dt_s,
                 p.numerics.pressure_snap_pa,
             ),
@@ -201,7 +205,9 @@ impl Plant {
             battery_state,
             battery_now: [0.0; 4],
             element_pressure_pa: [0.0; MAX_ELEMENTS],
+            element_stroke: [0.0; MAX_ELEMENTS],
             mode_clutch_pressure_pa: 0.0,
+            mode_clutch_stroke: 0.0,
             input_inertia_kgm2: 0.0,
             gearbox_ratio: shift.last_ratio,
             shift,
@@ -400,13 +406,16 @@ impl Plant {
         // 2. Pressures.
         self.transmission.step_pressures(
             &mut self.element_pressure_pa,
+            &mut self.element_stroke,
             &c.element_pressure_pa,
             line,
         );
-        self.mode_clutch_pressure_pa = self.mode_clutch_follower.step(
+        self.mode_clutch_pressure_pa = self.mode_clutch_follower.step_piston(
             self.mode_clutch_pressure_pa,
+            &mut self.mode_clutch_stroke,
             c.mode_clutch_pressure_pa,
             line,
+            self.mode_clutch.kiss_pressure_pa,
         );
 
         // 3. Gearbox coupling.

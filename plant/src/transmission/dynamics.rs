@@ -1,7 +1,8 @@
 //! Transmission dynamics: element pressures, gearbox capacity and per-gear precomputation.
 //!
-//! Each friction element's apply pressure follows its TCU command through first-order fill
-//! dynamics capped by line pressure: dP_i/dt = (min(P_i,cmd, P_line) - P_i) / tau (tau_fill
+//! Each friction element's apply pressure follows its TCU command through a piston stroke (no
+//! pressure above the kiss point for t_stroke after the command) and first-order fill dynamics
+//! capped by line pressure: dP_i/dt = (min(P_i,cmd, P_line) - P_i) / tau (tau_fill
 //! rising, tau_exhaust falling), P_i <= P_line. Element i holds T_i <= C_i max(P_i - Pkiss_i, 0)
 //! (capacity from [`super::FrictionElement`]); in gear g it must hold |N_i| T_in, so the torque
 //! the gearbox can carry at its input is
@@ -28,6 +29,8 @@ pub struct TransmissionParams {
     pub fill_time_constant_s: f64,
     /// Time constant of an element pressure fall, s.
     pub exhaust_time_constant_s: f64,
+    /// Time to stroke an element's piston before its plates touch, s.
+    pub piston_stroke_time_s: f64,
     /// Slip events kept with time and element; more are counted only.
     pub slip_event_log_capacity: usize,
 }
@@ -37,6 +40,7 @@ impl TransmissionParams {
         let c = Check::new(file, "transmission");
         c.positive("fill_time_constant_s", self.fill_time_constant_s)?;
         c.positive("exhaust_time_constant_s", self.exhaust_time_constant_s)?;
+        c.positive("piston_stroke_time_s", self.piston_stroke_time_s)?;
         c.within(
             "slip_event_log_capacity",
             self.slip_event_log_capacity as f64,
@@ -168,6 +172,7 @@ impl Transmission {
             follower: PressureFollower::new(
                 p.fill_time_constant_s,
                 p.exhaust_time_constant_s,
+                p.piston_stroke_time_s,
                 dt_s,
                 pressure_snap_pa,
             ),
@@ -214,17 +219,25 @@ impl Transmission {
         }
     }
 
-    /// Element pressures after one step towards their commands, capped by line pressure.
+    /// Element pressures after one step towards their commands, capped by line pressure, with
+    /// each piston's stroke (0..1) advanced.
     #[inline]
     pub fn step_pressures(
         &self,
         pressure_pa: &mut [f64; MAX_ELEMENTS],
+        stroke: &mut [f64; MAX_ELEMENTS],
         cmd_pa: &[f64; MAX_ELEMENTS],
         line_pa: f64,
     ) {
         for i in 0..MAX_ELEMENTS {
             pressure_pa[i] = if i < self.n_elements {
-                self.follower.step(pressure_pa[i], cmd_pa[i], line_pa)
+                self.follower.step_piston(
+                    pressure_pa[i],
+                    &mut stroke[i],
+                    cmd_pa[i],
+                    line_pa,
+                    self.elements[i].kiss_pressure_pa,
+                )
             } else {
                 0.0
             };

@@ -11,7 +11,8 @@
 //! - Inertia phase: the gearbox runs at ratio r_b with the on-coming element slipping at
 //!   capacity T_cap,b, so input speed moves towards r_b w_out. Ends when the slip crosses zero
 //!   and the torque fits (the drivetrain locks the coupling): gear b is engaged.
-//! Shifting to 0 opens the gearbox at once (neutral); shifting from neutral fills every element
+//!
+//! The fill lasts at least the piston stroke time ([`super::dynamics`]). Shifting to 0 opens the gearbox at once (neutral); shifting from neutral fills every element
 //! of the new gear. A new command during a shift restarts it from the gear still engaged.
 
 use shm_schema::{ShiftPhase, MAX_ELEMENTS};

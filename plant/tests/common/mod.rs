@@ -29,6 +29,7 @@ pub struct Script {
     /// End of the HEV window, s.
     pub hev_until_s: f64,
     gear: i32,
+    previous_gear: i32,
     shift_hold_until_s: f64,
     clutch_cmd_pa: f64,
 }
@@ -45,6 +46,7 @@ impl Script {
             hev_from_s: 10.0,
             hev_until_s: 38.0,
             gear: 1,
+            previous_gear: 1,
             shift_hold_until_s: 0.0,
             clutch_cmd_pa: 0.0,
         }
@@ -69,9 +71,12 @@ impl Script {
             g => g,
         };
         if want != self.gear {
+            self.previous_gear = self.gear;
             self.gear = want;
             self.shift_hold_until_s = t + 0.8;
         }
+        // The off-going elements hold until the on-coming ones have stroked.
+        let overlap = t < self.shift_hold_until_s - 0.8 + 0.15;
         let shifting = t < self.shift_hold_until_s;
         let line = if shifting { 16.0e5 } else { self.line_pa };
         let mut c = ControlCommand {
@@ -81,6 +86,11 @@ impl Script {
             line_pressure_target_pa: line,
             ..ControlCommand::default()
         };
+        if overlap {
+            for &i in self.engaged(self.previous_gear) {
+                c.element_pressure_pa[i] = line;
+            }
+        }
         for &i in self.engaged(self.gear) {
             c.element_pressure_pa[i] = line;
         }
