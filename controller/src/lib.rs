@@ -163,3 +163,265 @@ impl Controller {
         &self.hpcu
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_schema::{HpcuMode, ModeClutchState, ShiftPhase};
+
+    const KMH: f64 = 1.0 / 3.6;
+
+    fn ctrl(strategy: Strategy) -> Controller {
+        Controller::new(Calibration::builtin().unwrap(), strategy)
+    }
+
+    /// A plausible state in gear `gear` at `speed_kmh`, pedal `accel`, as the plant reports it.
+    fn state(step: u64, gear: i32, speed_kmh: f64, accel: f64, brake: f64) -> PlantState {
+        let cal = Calibration::builtin().unwrap();
+        let v = speed_kmh * KMH;
+        let r = cal.controller.vehicle.gear_ratios[(gear.max(1) - 1) as usize];
+        let w_out =
+            v / cal.controller.vehicle.tyre_radius_m * cal.controller.vehicle.final_drive_ratio;
+        let mut s = PlantState {
+            header: Header::new(step, 3),
+            accel_pedal: accel,
+            brake_pedal: brake,
+            vehicle_speed_mps: v,
+            output_speed_rad_s: w_out,
+            input_speed_rad_s: w_out * r,
+            engine_max_torque_nm: 200.0,
+            motor_max_torque_nm: 205.0,
+            motor_min_torque_nm: -205.0,
+            soc: 0.6,
+            battery_voltage_v: 270.0,
+            battery_max_discharge_w: 34_000.0,
+            battery_max_charge_w: 30_000.0,
+            line_pressure_pa: 8.0e5,
+            atf_temp_c: 80.0,
+            mop_flow_m3_s: 2.0e-4 * (w_out * r / 200.0),
+            demand_flow_m3_s: 6.0e-5,
+            gear,
+            ..PlantState::default()
+        };
+        s.mode_clutch_state = ModeClutchState::Open as u32;
+        s
+    }
+
+    #[test]
+    fn non_finite_state_gets_the_safe_command_and_is_counted() {
+        let mut c = ctrl(Strategy::Optimal);
+        let mut s = state(10, 1, 20.0, 0.3, 0.0);
+        s.soc = f64::NAN;
+        let cmd = c.update(&s);
+        assert_eq!(c.nonfinite_states(), 1);
+        assert_eq!(
+            cmd.lcsv_current_a, 0.0,
+            "zero current: normal-high solenoid gives Pmax"
+        );
+        assert_eq!(cmd.motor_torque_nm, 0.0);
+        assert_eq!(cmd.engine_torque_nm, 0.0);
+        assert_eq!(cmd.engine_run, 0);
+        assert_ne!(cmd.flags & ControlCommand::FLAG_SAFE_COMMAND, 0);
+        assert_eq!(cmd.header.step, 10);
+        assert!(cmd.is_finite());
+        s.element_pressure_pa[3] = f64::INFINITY;
+        s.soc = 0.6;
+        let _ = c.update(&s);
+        assert_eq!(c.nonfinite_states(), 2);
+        // A good state afterwards is answered normally.
+        let cmd = c.update(&state(12, 1, 20.0, 0.3, 0.0));
+        assert_eq!(cmd.flags & ControlCommand::FLAG_SAFE_COMMAND, 0);
+        assert!(cmd.motor_torque_nm > 0.0);
+        assert_eq!(c.nonfinite_states(), 2);
+    }
+
+    #[test]
+    fn command_answers_the_state_step() {
+        let mut c = ctrl(Strategy::Existing);
+        for k in [0u64, 1, 2, 1000] {
+            let cmd = c.update(&state(k, 1, 0.0, 0.0, 0.3));
+            assert_eq!(cmd.header.step, k);
+            assert_eq!(cmd.header.run_tag, 3);
+            assert_eq!(cmd.strategy, Strategy::Existing as u32);
+        }
+    }
+
+    #[test]
+    fn standstill_gives_pinit_eop_on_and_idle_stop() {
+        let mut c = ctrl(Strategy::Optimal);
+        let mut s = state(5, 1, 0.0, 0.0, 0.3);
+        s.mop_flow_m3_s = 0.0;
+        let cmd = c.update(&s);
+        let lp = LinePressureCalibration::builtin();
+        assert!((cmd.line_pressure_target_pa - lp.p_init_pa()).abs() < 1e-6);
+        assert!(
+            cmd.eop_speed_rad_s > 0.0,
+            "MOP does not turn at standstill: EOP on"
+        );
+        assert_eq!(
+            HpcuMode::from_u32(cmd.hpcu_mode),
+            HpcuMode::Ev,
+            "stopped: no power, no regeneration"
+        );
+        assert_eq!(cmd.motor_torque_nm, 0.0, "no regeneration at standstill");
+        assert!(cmd.friction_brake_torque_nm > 0.0);
+        assert_eq!(cmd.engine_run, 0, "idle stop");
+        assert_eq!(cmd.gear_cmd, 1);
+        // Moving fast enough, the MOP carries the demand: EOP off.
+        let cmd = c.update(&state(6, 1, 30.0, 0.1, 0.0));
+        assert_eq!(cmd.eop_speed_rad_s, 0.0);
+    }
+
+    use crate::line_pressure::LinePressureCalibration;
+
+    #[test]
+    fn every_shift_holds_pmax_with_zero_current_for_0_8_s() {
+        let mut c = ctrl(Strategy::Optimal);
+        // Light pedal, 1st gear, speed above the 1-2 line: the TCU starts an upshift.
+        let mut k = 2000;
+        let cmd = c.update(&state(k, 1, 25.0, 0.1, 0.0));
+        assert_eq!(cmd.gear_cmd, 2, "upshift commanded");
+        let lp = LinePressureCalibration::builtin();
+        let mut held = 0;
+        while held < 2000 {
+            k += 1;
+            let mut s = state(k, 1, 25.0, 0.1, 0.0);
+            s.shift_phase = ShiftPhase::Torque as u32;
+            let cmd = c.update(&s);
+            if cmd.flags & ControlCommand::FLAG_SHIFT_PMAX_HOLD == 0 {
+                break;
+            }
+            assert_eq!(cmd.lcsv_current_a, 0.0);
+            assert_eq!(cmd.line_pressure_target_pa, lp.p_max_pa());
+            held += 1;
+        }
+        // Steps 2000..=2799 hold: 800 steps of 1 ms from the shift start.
+        assert_eq!(held + 1, 800, "Pmax for 0.8 s from the shift start");
+        // Off-going element (LR in 1st, not in 2nd) released after the fill phase, on-coming applied.
+        let mut s = state(k + 1, 1, 25.0, 0.1, 0.0);
+        s.shift_phase = ShiftPhase::Inertia as u32;
+        let cmd = c.update(&s);
+        let on: Vec<usize> = lp
+            .engaged_slots(2)
+            .iter()
+            .copied()
+            .filter(|i| !lp.engaged_slots(1).contains(i))
+            .collect();
+        let off: Vec<usize> = lp
+            .engaged_slots(1)
+            .iter()
+            .copied()
+            .filter(|i| !lp.engaged_slots(2).contains(i))
+            .collect();
+        assert!(on.iter().all(|&i| cmd.element_pressure_pa[i] > 0.0));
+        assert!(off.iter().all(|&i| cmd.element_pressure_pa[i] == 0.0));
+        assert!(cmd.line_pressure_target_pa < lp.p_max_pa());
+    }
+
+    #[test]
+    fn optimal_line_pressure_is_below_existing_in_second_gear() {
+        let lp = LinePressureCalibration::builtin();
+        let mut targets = [0.0; 2];
+        for (i, strat) in [Strategy::Existing, Strategy::Optimal]
+            .into_iter()
+            .enumerate()
+        {
+            let mut c = ctrl(strat);
+            // Settle in 2nd at 25 km/h under a steady pedal (no shift: between the 2-1 and 2-3 lines).
+            let mut cmd = ControlCommand::default();
+            for k in 0..3000 {
+                let mut s = state(k, 2, 25.0, 0.25, 0.0);
+                s.gear = cmd.gear_cmd.max(1);
+                cmd = c.update(&s);
+            }
+            assert_eq!(cmd.gear_cmd, 2);
+            targets[i] = cmd.line_pressure_target_pa;
+            let t = cmd.input_torque_est_nm;
+            let expect = match strat {
+                Strategy::Existing => lp.existing_pa(t),
+                Strategy::Optimal => lp.optimal_pa(2, false, t),
+            };
+            assert!((cmd.line_pressure_target_pa - expect.max(lp.p_init_pa())).abs() < 1.0);
+            assert!(cmd.lcsv_current_a > 0.0 && cmd.lcsv_current_a <= 0.85);
+        }
+        assert!(
+            targets[1] < targets[0],
+            "optimal {} vs existing {}",
+            targets[1],
+            targets[0]
+        );
+    }
+
+    #[test]
+    fn braking_blends_regeneration_and_friction_to_the_demand() {
+        let cal = Calibration::builtin().unwrap();
+        let veh = &cal.controller.vehicle;
+        let mut c = Controller::new(cal.clone(), Strategy::Existing);
+        let mut cmd = ControlCommand::default();
+        for k in 0..2000 {
+            let mut s = state(k, 3, 40.0, 0.0, 0.5);
+            s.battery_max_charge_w = 10_000.0;
+            cmd = c.update(&s);
+        }
+        assert_eq!(HpcuMode::from_u32(cmd.hpcu_mode), HpcuMode::Regen);
+        assert!(cmd.motor_torque_nm < 0.0, "regenerating");
+        let s = state(0, 3, 40.0, 0.0, 0.5);
+        // Battery charge limit: |T_m| w <= P_charge.
+        assert!(-cmd.motor_torque_nm * s.input_speed_rad_s <= 10_000.0 * 1.0 + 1e-6);
+        let demand = 0.5 * cal.controller.pedal.full_brake_wheel_torque_nm;
+        let r = veh.gear_ratios[2] * veh.final_drive_ratio;
+        let delivered = -cmd.motor_torque_nm * r + cmd.friction_brake_torque_nm;
+        assert!((delivered - demand).abs() < 1e-6, "{delivered} vs {demand}");
+        assert!(
+            cmd.friction_brake_torque_nm > 0.0,
+            "battery limit leaves the rest to the friction brakes"
+        );
+    }
+
+    #[test]
+    fn high_power_starts_the_engine_with_the_isg_and_engages_on_a_ramp() {
+        let mut c = ctrl(Strategy::Optimal);
+        let mut w_e = 0.0;
+        let mut saw_crank = false;
+        let mut ramp = Vec::new();
+        let mut locked_at = None;
+        for k in 0..4000u64 {
+            let mut s = state(1000 + k, 2, 40.0, 0.5, 0.0);
+            s.engine_speed_rad_s = w_e;
+            if let Some(l) = locked_at {
+                if k >= l {
+                    s.mode_clutch_state = ModeClutchState::Locked as u32;
+                }
+            }
+            let cmd = c.update(&s);
+            if cmd.isg_torque_nm > 0.0 {
+                saw_crank = true;
+            }
+            // Crude engine: ISG accelerates the crank inertia.
+            w_e += cmd.isg_torque_nm / 0.17 * 1e-3;
+            if cmd.mode_clutch_pressure_pa > 0.0 {
+                ramp.push(cmd.mode_clutch_pressure_pa);
+                locked_at.get_or_insert(k + 100);
+                assert_eq!(HpcuMode::from_u32(cmd.hpcu_mode), HpcuMode::Hev);
+            }
+        }
+        assert!(saw_crank, "ISG cranks");
+        assert!(ramp.len() > 100, "clutch engaged");
+        assert!(ramp.windows(2).all(|w| w[1] >= w[0]), "pressure ramps up");
+        assert!(
+            ramp[0] < 0.2 * ramp[ramp.len() - 1],
+            "ramp starts near the kiss point"
+        );
+        assert_eq!(c.counters().mode_changes, 1);
+    }
+
+    #[test]
+    fn identical_state_sequences_give_identical_commands() {
+        let mut a = ctrl(Strategy::Optimal);
+        let mut b = ctrl(Strategy::Optimal);
+        for k in 0..3000u64 {
+            let s = state(k, 1, (k as f64 * 0.01).min(30.0), 0.3, 0.0);
+            assert_eq!(a.update(&s), b.update(&s));
+        }
+    }
+}
