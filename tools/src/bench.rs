@@ -250,7 +250,6 @@ pub fn main(args: Args) -> Result<ExitCode> {
         m.insert("ping_core_id".into(), json!(pp.ping_core_id));
         m.insert("rtt".into(), serde_json::to_value(p)?);
         flat(&mut m, "rtt", &p);
-        report.insert("ipc_limit".into(), Value::Object(m));
         kept.push(Kept {
             part: "ipc_limit",
             tag: "rtt",
@@ -260,6 +259,37 @@ pub fn main(args: Args) -> Result<ExitCode> {
             duration: pp.elapsed,
             plot: true,
         });
+        // The real-time loop blocks on events between ticks: its own floor is the event RTT.
+        if wait != WaitStrategy::Event {
+            let ev = ipc::Placement {
+                wait: WaitStrategy::Event,
+                ping_core: Some(0),
+                echo_core: Some(if cores >= 2 { 1 } else { 0 }),
+            };
+            let start = t0.elapsed();
+            let exe2 = exe.clone();
+            let (w, r) = (budget.ipc_warmup / 10, budget.ipc_rounds / 10);
+            let pe = std::thread::spawn(move || ipc::ping_pong(&exe2, ev, w, r))
+                .join()
+                .map_err(|_| anyhow::anyhow!("the event ping-pong thread panicked"))??;
+            let p = Percentiles::of(&pe.rtt);
+            m.insert("event_rtt".into(), serde_json::to_value(p)?);
+            flat(&mut m, "event_rtt", &p);
+            m.insert(
+                "event_round_trips_per_s".into(),
+                json!(pe.round_trips_per_s),
+            );
+            kept.push(Kept {
+                part: "ipc_limit",
+                tag: "event_rtt",
+                label: "iceoryx2 RTT (event, the real-time wait)".into(),
+                hist: pe.rtt,
+                start,
+                duration: pe.elapsed,
+                plot: true,
+            });
+        }
+        report.insert("ipc_limit".into(), Value::Object(m));
     }
 
     if parts.contains(&"step") {
@@ -621,6 +651,7 @@ fn render_table(report: &Map<String, Value>) -> String {
             "host nanosleep overshoot",
         ),
         ("ipc_limit", &["rtt"], "ipc-limit RTT"),
+        ("ipc_limit", &["event_rtt"], "ipc-limit RTT (event wait)"),
         ("step_cost", &["step"], "step-cost plant+controller"),
         ("step_cost", &["plant"], "step-cost plant"),
         ("step_cost", &["controller"], "step-cost controller"),
@@ -634,7 +665,6 @@ fn render_table(report: &Map<String, Value>) -> String {
             &["command_delivery"],
             "realtime command delivery",
         ),
-        ("realtime", &["none"], ""),
     ];
     s.push_str(&format!(
         "{:<28} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
