@@ -343,6 +343,24 @@ impl Grid {
             }
             line_nos.push(row);
         }
+        let rising = |row: usize, name: &str, what: &str, v: &[f64]| -> Result<(), ConfigError> {
+            match v.windows(2).position(|w| w[1] <= w[0]) {
+                Some(i) => Err(ConfigError::Data {
+                    file: file.to_string(),
+                    row,
+                    message: format!(
+                        "{what} `{name}`: {} follows {}; allowed: strictly increasing values",
+                        v[i + 1],
+                        v[i]
+                    ),
+                }),
+                None => Ok(()),
+            }
+        };
+        rising(hrow, &col_name, "header axis", &cols)?;
+        if let Some(i) = rows.windows(2).position(|w| w[1] <= w[0]) {
+            rising(line_nos[i + 1], &row_name, "row axis", &rows[i..i + 2])?;
+        }
         let g = Grid {
             file: file.to_string(),
             row_name,
@@ -390,7 +408,7 @@ impl Curve {
                 message: format!("header has {} columns; a curve has 2", names.len()),
             });
         }
-        let mut x = Vec::new();
+        let mut x: Vec<f64> = Vec::new();
         let mut y = Vec::new();
         for (row, line) in lines {
             let f: Vec<&str> = line.split(',').collect();
@@ -401,7 +419,20 @@ impl Curve {
                     message: format!("{} fields; a curve row has 2", f.len()),
                 });
             }
-            x.push(parse_num(file, row, names[0], f[0])?);
+            let xv = parse_num(file, row, names[0], f[0])?;
+            if let Some(&prev) = x.last() {
+                if xv <= prev {
+                    return Err(ConfigError::Data {
+                        file: file.to_string(),
+                        row,
+                        message: format!(
+                            "column `{}`: {xv} follows {prev}; allowed: strictly increasing values",
+                            names[0]
+                        ),
+                    });
+                }
+            }
+            x.push(xv);
             y.push(parse_num(file, row, names[1], f[1])?);
         }
         let c = Curve {
@@ -633,8 +664,10 @@ mod tests {
         );
         let text = ENGINE_MAX_TORQUE_CSV.replacen("1500,", "900,", 1);
         let e = Curve::parse(&text, "tq.csv").unwrap_err();
+        let m = e.to_string();
         assert!(
-            e.to_string().contains("tq.csv") && e.to_string().contains("not strictly increasing")
+            m.contains("tq.csv: row 4") && m.contains("strictly increasing"),
+            "{m}"
         );
     }
 

@@ -93,10 +93,20 @@ fn non_monotone_map_axis_names_the_data_file_and_breakpoint() {
     );
     let m = load_err(&root);
     assert!(
-        m.contains("engine_saturn19_bsfc_gpkwh.csv") && m.contains("not strictly increasing"),
+        m.contains("engine_saturn19_bsfc_gpkwh.csv: row 3") && m.contains("3000 follows 3500"),
         "{m}"
     );
-    assert!(m.contains("3000"), "{m}");
+    let root = config_copy("axis-row");
+    edit(
+        &root.join("data/engine_saturn19_bsfc_gpkwh.csv"),
+        "62.4,",
+        "40.0,",
+    );
+    let m = load_err(&root);
+    assert!(
+        m.contains("engine_saturn19_bsfc_gpkwh.csv: row 7") && m.contains("40 follows 46.8"),
+        "{m}"
+    );
 }
 
 #[test]
