@@ -3,17 +3,23 @@
 //!
 //! Parts, each a histogram in nanoseconds reported as p50/p99/p99.9/p99.99/max in microseconds:
 //! - host: kernel, preemption model, RT throttling, timer slack, and the timer-only 1 kHz
-//!   baseline L_k = t_wake,k - (t_0 + k * T), T = 1 ms ([`host`]).
-//! - ipc_limit: iceoryx2 round trip PlantState -> ControlCommand between two processes with no
-//!   work on either side ([`ipc`]).
-//! - step_cost: one plant step plus one controller update in process, no IPC.
-//! - lockstep: a full FTP-72 over shared memory with the real binaries; its steps/s against the
-//!   limit 1 / (RTT_p50 + step_p50), reported as ratio_to_limit = (1 / steps_per_s) /
-//!   (RTT_p50 + step_p50), so 1.0 means the loop costs exactly the sum of its parts.
+//!   baseline L_k = t_wake,k - (t_0 + k * T), T = 1 ms, with the count of L_k > T
+//!   (`host.timer_late_over_period`) ([`host`]).
+//! - ipc_limit: iceoryx2 round trip PlantState (280 B) -> ControlCommand (192 B) between two
+//!   processes doing no work, through the shm-transport links, with the lockstep wait strategy
+//!   and, beside it, the event wait the real-time loop blocks on ([`ipc`]).
+//! - step_cost: one plant-runner step plus one controller update in process, no IPC ([`step`]).
+//! - lockstep: FTP-72 over shared memory with the real binaries (`hil run`); its per-step time
+//!   1 / steps_per_s against the sum of its parts measured above:
+//!   ratio_to_limit = (1 / steps_per_s) / (RTT_p50 + step_p50), so 1.0 means the loop costs
+//!   exactly its IPC floor plus its computation ([`runs`]).
 //! - realtime: a 1 kHz run: tick lateness against the nominal release, turnaround, plant
-//!   execution time, late commands, overruns.
+//!   execution time per step, late commands, overruns and their longest run, loop rate.
 //!
-//! The benchmark asserts no timing; it measures and reports.
+//! Output folder: bench.json (the report; `--json` prints it), one HdrHistogram V2 interval
+//! log per part (`<part>.hlog`, values in ns, one tagged histogram per figure),
+//! percentiles.svg, and the lockstep/ and realtime/ run directories. The benchmark asserts no
+//! timing; it measures and reports, with the goals marked met or not under `goals`.
 
 mod hist;
 mod host;
@@ -32,6 +38,7 @@ use std::time::{Duration, SystemTime};
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
+use shm_schema::STEP_NS;
 use shm_transport::WaitStrategy;
 
 use crate::BadInput;
@@ -85,7 +92,8 @@ struct Budget {
     ipc_warmup: u64,
     ipc_rounds: u64,
     realtime_s: f64,
-    step_t1_s: Option<f64>,
+    /// Length of the FTP-72 slice of step-cost and lockstep, s (None: the whole cycle).
+    slice_s: Option<f64>,
 }
 
 impl Budget {
@@ -96,7 +104,7 @@ impl Budget {
                 ipc_warmup: 10_000,
                 ipc_rounds: 100_000,
                 realtime_s: duration.unwrap_or(5.0),
-                step_t1_s: Some(300.0),
+                slice_s: Some(300.0),
             }
         } else {
             Self {
@@ -104,7 +112,7 @@ impl Budget {
                 ipc_warmup: 50_000,
                 ipc_rounds: 1_000_000,
                 realtime_s: duration.unwrap_or(60.0),
-                step_t1_s: None,
+                slice_s: None,
             }
         }
     }
@@ -190,7 +198,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
         // Core index 0 is where `hil run --pin` puts the plant server.
         let core = Some(0);
         let start = t0.elapsed();
-        let tb = host::timer_baseline(budget.timer_cycles, 1_000_000, args.spin_us * 1_000, core);
+        let tb = host::timer_baseline(budget.timer_cycles, STEP_NS, args.spin_us * 1_000, core);
         let s = tb.summary();
         let mut v = serde_json::to_value(&info)?;
         let m = v.as_object_mut().context("host info is an object")?;
@@ -294,7 +302,15 @@ pub fn main(args: Args) -> Result<ExitCode> {
 
     if parts.contains(&"step") {
         let start = t0.elapsed();
-        let sc = step::step_cost("ftp72", budget.step_t1_s, strategy).context("step-cost part")?;
+        // On core 0, where the lockstep run pins the plant server.
+        let slice = budget.slice_s;
+        let sc = std::thread::spawn(move || {
+            ipc::pin(Some(0));
+            step::step_cost("ftp72", slice, strategy)
+        })
+        .join()
+        .map_err(|_| anyhow::anyhow!("the step-cost thread panicked"))?
+        .context("step-cost part")?;
         let mut m = Map::new();
         m.insert("cycle".into(), json!("ftp72"));
         m.insert("steps".into(), json!(sc.steps));
@@ -340,7 +356,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 strategy: strategy.as_str(),
                 wait: wait.as_str(),
                 t0_s: None,
-                duration_s: budget.step_t1_s,
+                duration_s: budget.slice_s,
                 dir: &dir,
             },
         )
@@ -726,13 +742,14 @@ fn render_table(report: &Map<String, Value>) -> String {
     }
     if report.contains_key("lockstep") {
         s.push_str(&format!(
-            "lockstep: {} steps in {} s = {} steps/s; {} us/step against limit {} us (RTT p50 + step p50): ratio {} (goal <= 1.3)\n",
+            "lockstep: {} steps in {} s = {} steps/s; {} us/step against limit {} us (RTT p50 + step p50): ratio {} (goal <= 1.3); medians only {}\n",
             show(get("lockstep", "steps")),
             show(get("lockstep", "wall_s")),
             show(get("lockstep", "steps_per_s")),
             show(get("lockstep", "per_step_us")),
             show(get("lockstep", "limit_per_step_us")),
             show(get("lockstep", "ratio_to_limit")),
+            show(get("lockstep", "ratio_of_medians")),
         ));
     }
     if report.contains_key("realtime") {
