@@ -368,6 +368,7 @@ pub struct PlantRunner {
     digest: Xxh3,
     second: Xxh3,
     second_digests: Vec<u64>,
+    row_pending: bool,
 }
 
 impl PlantRunner {
@@ -389,6 +390,7 @@ impl PlantRunner {
             digest: Xxh3::new(),
             second: Xxh3::new(),
             second_digests: Vec::with_capacity((total / STEPS_PER_SECOND + 2) as usize),
+            row_pending: false,
         }
     }
 
@@ -468,11 +470,20 @@ impl PlantRunner {
         }
     }
 
-    /// Applies the answer to step k (None: no command by the step's budget) and integrates one
-    /// step. Returns the step's trace row. No allocation (the per-second digest vector is
-    /// reserved for the whole slice at construction).
+    /// Applies the answer to step k (None: no command by the step's budget), integrates one
+    /// step and records it. Returns the step's trace row.
     #[inline]
     pub fn apply(&mut self, cmd: Option<&ControlCommand>) -> TraceRow {
+        self.apply_command(cmd);
+        self.record_step()
+    }
+
+    /// The first half of [`PlantRunner::apply`]: validates, holds or goes fail-safe, and
+    /// integrates t_k -> t_{k+1}. A server may publish state k+1 before calling
+    /// [`PlantRunner::record_step`], so that the bookkeeping overlaps the controller's work.
+    #[inline]
+    pub fn apply_command(&mut self, cmd: Option<&ControlCommand>) {
+        debug_assert!(!self.row_pending, "record_step was not called after the last step");
         let k = self.plant.step_index();
         self.fault_flags = 0;
         let good = match cmd {
@@ -522,19 +533,35 @@ impl PlantRunner {
             }
         };
         self.plant.step(&used);
+        self.row_pending = true;
+    }
+
+    /// The second half of [`PlantRunner::apply`]: the trace row of the step just integrated,
+    /// folded into the digests. Once per [`PlantRunner::apply_command`]. No allocation (the
+    /// per-second digest vector is reserved for the whole slice at construction).
+    #[inline]
+    pub fn record_step(&mut self) -> TraceRow {
+        self.row_pending = false;
         let row = self.plant.trace_row();
-        row.hash_into(&mut self.digest);
         row.hash_into(&mut self.second);
-        if (k + 1) % STEPS_PER_SECOND == 0 {
-            self.second_digests.push(self.second.digest());
+        if self.plant.step_index() % STEPS_PER_SECOND == 0 {
+            let d = self.second.digest();
+            self.second_digests.push(d);
+            self.digest.update(&d.to_le_bytes());
             self.second.reset();
         }
         row
     }
 
-    /// The digest over every step so far, hex.
+    /// The run digest, hex: xxh3-128 over the sequence of per-second digests (each an xxh3-64
+    /// over that second's full-rate trace rows), the partial last second included. Every row
+    /// is hashed once; the result changes with any bit of any row.
     pub fn trace_digest(&self) -> String {
-        format!("{:032x}", self.digest.digest128())
+        let mut total = self.digest.clone();
+        if self.plant.step_index() % STEPS_PER_SECOND != 0 {
+            total.update(&self.second.digest().to_le_bytes());
+        }
+        format!("{:032x}", total.digest128())
     }
 
     /// One digest per completed simulated second, then the partial last second if any.

@@ -307,6 +307,9 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     let tick0 = t_start + 2 * STEP_NS;
     let mut last_good_ns = t_start;
     let mut last_good_step: Option<u64> = None;
+    // Lockstep publishes state k+1 as soon as step k is integrated and does the step's
+    // bookkeeping (trace row, digest, histograms) while the controller works on it.
+    let mut published: Option<(u64, u64)> = None;
     while !runner.done() {
         if let Some(sig) = termination_signal() {
             exit_reason = format!("interrupted:{}", signal_name(sig));
@@ -316,19 +319,26 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
         }
         let k = runner.step_index();
         let deadline_k = tick0 + k * STEP_NS;
-        if realtime {
-            sleep_then_spin_until_ns(deadline_k, spin_ns, || termination_signal().is_some());
-            lateness.record(now_ns().saturating_sub(deadline_k));
-        }
-        let mut state = runner.state();
-        let t_sent = now_ns();
-        state.header.send_time_ns = t_sent;
-        if let Err(e) = link.send(state) {
-            exit_reason = "transport_error".into();
-            exit_detail = format!("sending state {k}: {e}");
-            code = EXIT_FAULT;
-            break;
-        }
+        let t_sent = match published.take() {
+            Some((step, t)) if step == k => t,
+            _ => {
+                if realtime {
+                    sleep_then_spin_until_ns(deadline_k, spin_ns, || {
+                        termination_signal().is_some()
+                    });
+                    lateness.record(now_ns().saturating_sub(deadline_k));
+                }
+                match publish(&mut runner, &link) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        exit_reason = "transport_error".into();
+                        exit_detail = format!("sending state {k}: {e}");
+                        code = EXIT_FAULT;
+                        break;
+                    }
+                }
+            }
+        };
         let wait_until = if realtime {
             deadline_k + budget_ns
         } else if runner.in_failsafe() {
@@ -347,13 +357,13 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
             }
         };
         let t_exec = now_ns();
-        let row = match received {
+        match received {
             Received::Sample(cmd) => {
                 turnaround.record(t_exec - t_sent);
                 cmd_delivery.record(t_exec.saturating_sub(cmd.header.send_time_ns));
                 let was_failsafe = runner.in_failsafe();
                 let rejected_before = runner.rejections().total();
-                let row = runner.apply(Some(&cmd));
+                runner.apply_command(Some(&cmd));
                 if !runner.in_failsafe() && runner.rejections().total() == rejected_before {
                     last_good_ns = t_exec;
                     last_good_step = Some(k);
@@ -362,7 +372,6 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
                         eprintln!("hil-plant: good commands resumed at step {k}; fail-safe left");
                     }
                 }
-                row
             }
             Received::Timeout => {
                 // Lockstep: the wait itself was the watchdog. Real time: the step's budget
@@ -371,10 +380,32 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
                 if !runner.in_failsafe() && (!realtime || t_exec - last_good_ns >= watchdog_ns) {
                     runner.trip_watchdog();
                 }
-                runner.apply(None)
+                runner.apply_command(None);
             }
-            Received::Interrupted => continue,
-        };
+            Received::Interrupted => {
+                // The state of step k is out; the loop's top ends the run.
+                published = Some((k, t_sent));
+                continue;
+            }
+        }
+        let t_stepped = now_ns();
+        let mut send_error = None;
+        if !realtime && !runner.in_failsafe() && !runner.done() {
+            match publish(&mut runner, &link) {
+                Ok(t) => published = Some((k + 1, t)),
+                Err(e) => send_error = Some(e),
+            }
+        }
+        let row = runner.record_step();
+        step_exec.record(t_stepped - t_exec);
+        if let Some(e) = send_error {
+            writer.offer(k, &row);
+            progress.store(k + 1, Ordering::Relaxed);
+            exit_reason = "transport_error".into();
+            exit_detail = format!("sending state {}: {e}", k + 1);
+            code = EXIT_FAULT;
+            break;
+        }
         if runner.in_failsafe() {
             let now = now_ns();
             let since = *failsafe_since_ns.get_or_insert_with(|| {
@@ -408,9 +439,7 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
             }
         }
         writer.offer(k, &row);
-        let t_done = now_ns();
-        step_exec.record(t_done - t_exec);
-        if realtime && t_done > deadline_k + STEP_NS {
+        if realtime && now_ns() > deadline_k + STEP_NS {
             overruns += 1;
             overrun_run += 1;
             longest_overrun_run = longest_overrun_run.max(overrun_run);
@@ -445,6 +474,16 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     }
     let hists = [&turnaround, &cmd_delivery, &step_exec, &lateness];
     finish(&args, runner, writer, info, &soc, &hists, code)
+}
+
+/// Publishes the runner's current state, time-stamped; returns the send time.
+#[inline]
+fn publish(runner: &mut PlantRunner, link: &PlantLink) -> Result<u64, shm_transport::TransportError> {
+    let mut state = runner.state();
+    let t = now_ns();
+    state.header.send_time_ns = t;
+    link.send(state)?;
+    Ok(t)
 }
 
 fn finish(
