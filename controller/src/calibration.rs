@@ -101,7 +101,7 @@ pub enum CalibrationError {
         why: String,
     },
     /// Two keys that must be ordered are not.
-    #[error("{file}: keys `{key_low}` = {low} and `{key_high}` = {high}: allowed only {low_name} < {high_name}")]
+    #[error("{file}: keys `{key_low}` = {low} and `{key_high}` = {high}: allowed only {key_low} < {key_high}")]
     Order {
         /// File path or origin.
         file: String,
@@ -113,10 +113,6 @@ pub enum CalibrationError {
         key_high: String,
         /// Its value.
         high: f64,
-        /// Short name of the lower quantity.
-        low_name: String,
-        /// Short name of the higher quantity.
-        high_name: String,
     },
     /// The line-pressure calibration is unusable.
     #[error(transparent)]
@@ -296,8 +292,6 @@ fn check_order(
             low,
             key_high: key_high.into(),
             high,
-            low_name: key_low.rsplit('.').next().unwrap_or(key_low).into(),
-            high_name: key_high.rsplit('.').next().unwrap_or(key_high).into(),
         })
     }
 }
