@@ -312,7 +312,22 @@ fn check_shm() -> Finding {
         );
     }
     let frsize = st.f_frsize as u64;
-    grade_shm(st.f_blocks as u64 * frsize, st.f_bavail as u64 * frsize)
+    let mut f = grade_shm(st.f_blocks as u64 * frsize, st.f_bavail as u64 * frsize);
+    // What iceoryx2 holds there now (its default prefix iox2_).
+    let (mut files, mut bytes) = (0u64, 0u64);
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.flatten() {
+            if e.file_name().to_string_lossy().starts_with("iox2_") {
+                files += 1;
+                bytes += e.metadata().map(|m| m.len()).unwrap_or(0);
+            }
+        }
+    }
+    f.found.push_str(&format!(
+        "; iceoryx2 holds {files} file(s), {:.1} MB",
+        bytes as f64 / (1 << 20) as f64
+    ));
+    f
 }
 
 /// Lists iceoryx2 nodes and grades the dead ones; removes them when `clean`.
