@@ -1,0 +1,149 @@
+//! Issue 3: a shift goes fill -> torque phase -> inertia phase -> locked and takes real time; the
+//! ISG cranks the engine for the EV -> HEV change, the mode clutch locks when the speeds meet
+//! and slips (counted) when the torque it must carry exceeds its capacity.
+
+use plant::hydraulics::lcsv_current_for_line_pressure_a;
+use plant::transmission::GearTrain;
+use plant::{Cycle, Plant, PlantConfig, SlipEvent};
+use shm_schema::{ControlCommand, EngineState, HpcuMode, ModeClutchState, ShiftPhase};
+
+const LINE_PA: f64 = 10.0e5;
+
+struct Bench {
+    cfg: PlantConfig,
+    gt: GearTrain,
+    plant: Plant,
+}
+
+impl Bench {
+    fn new(seconds: f64) -> Self {
+        let cfg = PlantConfig::builtin().unwrap();
+        let gt = GearTrain::solve(&cfg.gear_train).unwrap();
+        let text = format!("time_s,speed_kmh\n0,0\n{seconds},0\n");
+        let plant = Plant::new(&cfg, Cycle::from_csv_str(&text, "bench").unwrap()).unwrap();
+        Self { cfg, gt, plant }
+    }
+
+    /// A command in `gear` with its elements (and `extra` slots) at line pressure.
+    fn cmd(&self, gear: i32, extra: &[usize]) -> ControlCommand {
+        let mut c = ControlCommand {
+            gear_cmd: gear,
+            lcsv_current_a: lcsv_current_for_line_pressure_a(&self.cfg.hydraulics, LINE_PA),
+            line_pressure_target_pa: LINE_PA,
+            eop_speed_rad_s: 220.0,
+            ..ControlCommand::default()
+        };
+        for &i in self.gt.gear(gear).unwrap().engaged.iter().chain(extra) {
+            c.element_pressure_pa[i] = LINE_PA;
+        }
+        c
+    }
+
+    fn t(&self) -> f64 {
+        self.plant.step_index() as f64 * shm_schema::STEP_S
+    }
+}
+
+#[test]
+fn a_1_2_upshift_runs_fill_torque_inertia_and_locks_in_second() {
+    let mut b = Bench::new(6.0);
+    let lr = b.gt.element_index("LR").unwrap();
+    let stroke_s = b.cfg.plant.transmission.piston_stroke_time_s;
+    let mut phases: Vec<(ShiftPhase, f64)> = Vec::new();
+    while b.plant.step_index() < b.plant.total_steps() {
+        let t = b.t();
+        let mut c = if t < 3.0 {
+            b.cmd(1, &[])
+        } else if t < 3.0 + stroke_s + 0.03 {
+            b.cmd(2, &[lr]) // off-going LR held until the 26 brake has stroked
+        } else {
+            b.cmd(2, &[])
+        };
+        c.motor_torque_nm = if t > 0.5 { 60.0 } else { 0.0 };
+        b.plant.step(&c);
+        let s = b.plant.sensors();
+        let ph = ShiftPhase::from_u32(s.shift_phase);
+        if phases.last().map(|p| p.0) != Some(ph) {
+            phases.push((ph, b.t()));
+        }
+    }
+    let seq: Vec<ShiftPhase> = phases.iter().map(|p| p.0).collect();
+    use ShiftPhase::*;
+    assert_eq!(seq, vec![None, Fill, Torque, Inertia, None], "{phases:?}");
+    let fill = phases[2].1 - phases[1].1;
+    let total = phases[4].1 - phases[1].1;
+    assert!(
+        fill >= stroke_s,
+        "fill {fill} s shorter than the piston stroke"
+    );
+    assert!(total < 1.0, "shift took {total} s");
+    let s = b.plant.sensors();
+    assert_eq!(s.gear, 2);
+    let r2 = b.gt.gear(2).unwrap().ratio;
+    assert!((s.input_speed_rad_s - r2 * s.output_speed_rad_s).abs() < 1e-9);
+    let t = b.plant.totals();
+    assert_eq!(t.shifts, 1);
+    assert_eq!(t.slip_events, 0, "{:?}", t.slip_log);
+    assert!(t.energy.gearbox_slip_j > 0.0);
+}
+
+#[test]
+fn isg_cranks_the_engine_and_the_mode_clutch_locks_then_slips_when_overloaded() {
+    let mut b = Bench::new(8.0);
+    let mut fired_at = None;
+    let mut locked_at = None;
+    let mut states = Vec::new();
+    while b.plant.step_index() < b.plant.total_steps() {
+        let t = b.t();
+        let s = b.plant.sensors();
+        let mut c = b.cmd(2, &[]);
+        c.motor_torque_nm = 40.0;
+        if t >= 2.0 {
+            c.hpcu_mode = HpcuMode::Hev as u32;
+            c.engine_run = 1;
+            let running = EngineState::from_u32(s.engine_state) == EngineState::Running;
+            if !running || s.engine_speed_rad_s < 0.95 * s.input_speed_rad_s {
+                c.isg_torque_nm = 50.0;
+            }
+            if running && s.engine_speed_rad_s >= 0.95 * s.input_speed_rad_s {
+                c.mode_clutch_pressure_pa = LINE_PA;
+            }
+            c.engine_torque_nm = if running { 10.0 } else { 0.0 };
+            // From 6 s the HPCU asks more engine torque than the clutch holds at 2 bar.
+            if t >= 6.0 {
+                c.mode_clutch_pressure_pa = 2.0e5;
+                c.line_pressure_target_pa = 2.0e5;
+                c.engine_torque_nm = 150.0;
+            }
+        }
+        b.plant.step(&c);
+        let s = b.plant.sensors();
+        let es = EngineState::from_u32(s.engine_state);
+        if states.last() != Some(&es) {
+            states.push(es);
+        }
+        if es == EngineState::Running && fired_at.is_none() {
+            fired_at = Some(b.t());
+        }
+        if ModeClutchState::from_u32(s.mode_clutch_state) == ModeClutchState::Locked
+            && locked_at.is_none()
+        {
+            locked_at = Some(b.t());
+            assert_eq!(s.engine_speed_rad_s, s.input_speed_rad_s);
+        }
+    }
+    use EngineState::*;
+    assert_eq!(states[..3], [Off, Cranking, Running], "{states:?}");
+    let fired = fired_at.unwrap();
+    let locked = locked_at.unwrap();
+    assert!(fired > 2.0 && fired < 2.6, "fired at {fired} s");
+    assert!(locked > fired && locked < 4.0, "locked at {locked} s");
+    let t = b.plant.totals();
+    assert!(t.fuel_g > 0.0 && t.energy.isg_work_j > 0.0 && t.energy.mode_clutch_slip_j > 0.0);
+    let ev = t
+        .slip_log
+        .iter()
+        .find(|e| e.element == SlipEvent::MODE_CLUTCH)
+        .expect("mode clutch slip event");
+    assert!(ev.time_s >= 6.0, "{ev:?}");
+}
