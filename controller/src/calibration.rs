@@ -1292,3 +1292,62 @@ mod tests {
         assert!(Lookup1::new("f", "x", &[0.0, 1.0], "y", &[1.0]).is_err());
     }
 }
+
+#[cfg(test)]
+mod load_tests {
+    use super::*;
+
+    fn dir_with(controller: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!(
+            "ctrl-cal-{}-{}",
+            std::process::id(),
+            controller.len()
+        ));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join(CONTROLLER_FILE), controller).unwrap();
+        std::fs::write(
+            d.join(LINE_PRESSURE_FILE),
+            crate::line_pressure::BUILTIN_LINE_PRESSURE,
+        )
+        .unwrap();
+        std::fs::write(d.join(OOL_FILE), BUILTIN_OOL).unwrap();
+        d
+    }
+
+    #[test]
+    fn load_reads_a_calibration_folder() {
+        let d = dir_with(BUILTIN_CONTROLLER);
+        let c = Calibration::load(&d).unwrap();
+        assert_eq!(c.controller, ControllerCalibration::builtin().unwrap());
+    }
+
+    #[test]
+    fn load_errors_name_the_file_path() {
+        let d = dir_with(&BUILTIN_CONTROLLER.replacen("[ems]\n", "[ems]\nidle_rpm = 1.0\n", 1));
+        let e = Calibration::load(&d).unwrap_err().to_string();
+        assert!(
+            e.contains(&d.join(CONTROLLER_FILE).display().to_string()) && e.contains("idle_rpm"),
+            "{e}"
+        );
+        let missing = d.join("nowhere");
+        let e = Calibration::load(&missing).unwrap_err().to_string();
+        assert!(
+            e.contains("line_pressure.toml") && e.contains("cannot read"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn controller_ratios_must_match_the_line_pressure_map() {
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.vehicle.gear_ratios[2] = 1.9;
+        let e = cal
+            .check_consistent("cal/controller.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("vehicle.gear_ratios[2]") && e.contains("1.9"),
+            "{e}"
+        );
+    }
+}

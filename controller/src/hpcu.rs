@@ -24,8 +24,10 @@
 //! Mode change (paper section 2.1). The ISG cranks the engine and a PI speed loop on the ISG
 //! brings engine speed to input (motor) speed; after the slip stays within a tolerance the mode
 //! clutch pressure ramps from its kiss point to full; once the clutch is locked at full pressure
-//! the torque blends linearly from motor to engine. Leaving HEV blends back, opens the clutch and
-//! stops the engine. Timers count steps from `header.step`, never a clock.
+//! the torque blends linearly from motor to engine. While it slips, the clutch passes up to
+//! C_mode (P_cmd - P_kiss) into the input shaft; that bound goes to the TCU so that line pressure
+//! holds it. Leaving HEV blends back, opens the clutch and stops the engine; a restart waits
+//! `restart_delay_s`. Timers count steps from `header.step`, never a clock.
 
 use shm_schema::{HpcuMode, ModeClutchState, PlantState, STEP_S};
 

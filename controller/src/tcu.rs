@@ -23,10 +23,13 @@
 //!
 //! The target becomes LCSV current through the inverse VFS characteristic (vfs.rs).
 //!
-//! Shift execution: a shift starts by changing `gear_cmd`; the on-coming element(s) (engaged in
-//! the new gear, not in the old) are applied at Pmax (each element's pressure is capped by line
-//! pressure in the plant); the off-going element(s) stay applied while the plant reports the fill
-//! phase and are released from the torque phase on; elements common to both gears stay applied.
+//! Shift execution: a shift starts by changing `gear_cmd`. Elements common to both gears stay
+//! fully applied (commanded Pmax; the plant caps every element at line pressure). The on-coming
+//! element(s) ramp from the pressure that holds the present torque in the new gear,
+//! P_on(t) = P_new(|T|) + r t (r = `oncoming_ramp_bar_per_s`), so that the inertia phase pulls the
+//! input speed over in a fraction of a second instead of at once (a snatch would also drag the
+//! engine's inertia through the mode clutch); the off-going element(s) stay applied while the
+//! plant reports the fill phase and are released from the torque phase on.
 //!
 //! EOP: on when the MOP's flow Q_MOP falls below `on_flow_ratio` x the demand Q_req, off above
 //! `off_flow_ratio` x Q_req (hysteresis); while on it runs at w = 2 pi k (Q_req - Q_MOP) / D

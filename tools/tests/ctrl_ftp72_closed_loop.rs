@@ -314,3 +314,36 @@ fn removing_the_pressure_margin_makes_elements_slip() {
         "without Pmargin the optimal map must let elements slip"
     );
 }
+
+#[test]
+fn controller_mode_clutch_calibration_matches_the_gear_train() {
+    // The HPCU's copy of the mode clutch (ramp start, slip-torque bound) is derived from the gear
+    // train's [mode_clutch] table; a change there must show up here.
+    let train =
+        GearTrain::solve(&plant::transmission::gear_train::GearTrainConfig::default_a6mf2h())
+            .unwrap();
+    let cal = Calibration::builtin().unwrap();
+    let m = &cal.controller.mode_change;
+    let c_bar = train.mode_clutch.capacity_nm_per_pa * 1e5;
+    let kiss_bar = train.mode_clutch.kiss_pressure_pa / 1e5;
+    assert!(
+        (m.mode_clutch_capacity_nm_per_bar - c_bar).abs() < 0.01 * c_bar,
+        "{} vs {c_bar}",
+        m.mode_clutch_capacity_nm_per_bar
+    );
+    assert!(
+        (m.mode_clutch_kiss_bar - kiss_bar).abs() < 0.005,
+        "{} vs {kiss_bar}",
+        m.mode_clutch_kiss_bar
+    );
+    // The controller's published gear ratios agree with the lever analysis.
+    for (i, r) in cal.controller.vehicle.gear_ratios.iter().enumerate() {
+        let g = train.gear(i as i32 + 1).unwrap();
+        assert!(
+            (r - g.ratio).abs() < 1e-3,
+            "gear {}: {r} vs {}",
+            i + 1,
+            g.ratio
+        );
+    }
+}
