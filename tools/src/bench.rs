@@ -562,7 +562,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
 
     report.insert("goals".into(), goals(&report));
     report.insert("wall_s".into(), json!(t0.elapsed().as_secs_f64()));
-    write_outputs(&out, started, &kept, &report)?;
+    report.insert("out_dir".into(), json!(out.display().to_string()));
+    write_outputs(&out, started, &kept, &mut report)?;
     let table = render_table(&report);
     if args.json {
         eprint!("{table}");
@@ -615,7 +616,7 @@ fn write_outputs(
     out: &Path,
     started: SystemTime,
     kept: &[Kept],
-    report: &Map<String, Value>,
+    report: &mut Map<String, Value>,
 ) -> Result<()> {
     let mut parts: Vec<&str> = kept.iter().map(|k| k.part).collect();
     parts.dedup();
@@ -648,11 +649,10 @@ fn write_outputs(
         .collect();
     let svg = out.join("percentiles.svg");
     plot::write_svg(&svg, "hil bench: latency by percentile", &curves)?;
-    let mut full = report.clone();
-    full.insert("hlog_files".into(), Value::Object(files));
-    full.insert("plot".into(), json!("percentiles.svg"));
+    report.insert("hlog_files".into(), Value::Object(files));
+    report.insert("plot".into(), json!("percentiles.svg"));
     let path = out.join("bench.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&Value::Object(full))?)
+    std::fs::write(&path, serde_json::to_string_pretty(report)?)
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
