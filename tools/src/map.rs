@@ -11,9 +11,9 @@
 //! - optimal: `P = min(Pmax, max(Pinit, P_req + Phys))`                  (paper eqs. 12-13)
 //!
 //! which is `P_req + Pmargin` with `Pmargin = Phys + Pkiss` taken per element. The existing law
-//! `P = min(Pmax, max(Pinit, offset + slope T))` is calibrated as the smallest line above every
-//! forward gear's map in both modes: `slope = max_j,mode max_i |N_i| / C_i`,
-//! `offset = Phys + max_i Pkiss_i` (reverse is excluded; see plant/config/GEAR_TRAIN_NOTES.md).
+//! rises from the regulator floor in proportion to the input torque, whatever the gear and mode:
+//! `P = min(Pmax, Pinit + slope |T|)`, with the smallest slope that keeps it on or above every
+//! forward gear's map in both modes (reverse is excluded; see plant/config/GEAR_TRAIN_NOTES.md).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -128,9 +128,36 @@ pub fn optimal_pa(
         .min(lim.p_max_pa)
 }
 
-/// Existing-law parameters: the smallest `offset + slope T` above every forward gear's
-/// requirement in both modes (bar, bar/(N m)), rounded up.
-pub fn existing_law(train: &GearTrain, lim: &RegulatorLimits) -> ExistingLaw {
+/// Existing-law parameters (bar, bar/(N m)), rounded up. The law rises from the regulator floor,
+/// `P = min(Pmax, Pinit + slope |T|)`, one line for every gear and mode; its slope is the smallest
+/// that keeps it on or above every forward gear's optimal map in both modes at every torque from
+/// 0 to `t_max_nm`: `slope = max_j,mode,T (P_opt,j,mode(T) - Pinit) / T`, found on a sweep of
+/// [`EXISTING_SWEEP_STEP_NM`]. The maximum sits where 1st gear's map meets Pmax.
+pub fn existing_law(train: &GearTrain, lim: &RegulatorLimits, t_max_nm: f64) -> ExistingLaw {
+    let mut slope_pa_per_nm: f64 = 0.0;
+    let n = (t_max_nm / EXISTING_SWEEP_STEP_NM).ceil().max(1.0) as usize;
+    for g in train.gears.iter().filter(|g| g.number > 0) {
+        for hev in [false, true] {
+            for k in 1..=n {
+                let t = (k as f64 * EXISTING_SWEEP_STEP_NM).min(t_max_nm);
+                let need = optimal_pa(train, g, hev, lim, t) - lim.p_init_pa;
+                slope_pa_per_nm = slope_pa_per_nm.max(need / t);
+            }
+        }
+    }
+    ExistingLaw {
+        offset_bar: lim.p_init_pa / PA_PER_BAR,
+        slope_bar_per_nm: (slope_pa_per_nm / PA_PER_BAR * SLOPE_RESOLUTION).ceil()
+            / SLOPE_RESOLUTION,
+    }
+}
+
+/// The alternative existing law anchored at the optimal method's margin (bar, bar/(N m)),
+/// rounded up: `P = min(Pmax, max(Pinit, offset + slope |T|))` with
+/// `offset = Phys + max_i Pkiss_i` and `slope = max_j,mode max_i |N_i| / C_i`, the smallest line
+/// of any form above every forward gear's map. Used by `hil study` to show how the result moves
+/// with the existing law's form.
+pub fn existing_law_margin_anchored(train: &GearTrain, lim: &RegulatorLimits) -> ExistingLaw {
     let mut slope = 1.0 / train.mode_clutch.capacity_nm_per_pa;
     let mut kiss = train.mode_clutch.kiss_pressure_pa;
     for g in train.gears.iter().filter(|g| g.number > 0) {
@@ -145,6 +172,9 @@ pub fn existing_law(train: &GearTrain, lim: &RegulatorLimits) -> ExistingLaw {
         slope_bar_per_nm: (slope / PA_PER_BAR * SLOPE_RESOLUTION).ceil() / SLOPE_RESOLUTION,
     }
 }
+
+/// Torque step of the sweep that sizes the existing law, N m.
+pub const EXISTING_SWEEP_STEP_NM: f64 = 0.01;
 
 fn round_bar(p_pa: f64, lim: &RegulatorLimits) -> f64 {
     let bar = (p_pa / PA_PER_BAR * BAR_RESOLUTION).round() / BAR_RESOLUTION;
@@ -166,6 +196,7 @@ fn derive_from_train(
     lim: &RegulatorLimits,
 ) -> Result<LinePressureCalibration, MapError> {
     let grid = cfg.map.breakpoints_nm();
+    let t_max_nm = grid.last().copied().unwrap_or(0.0);
     // Forward gears in number order, then reverse: the order the controller's loader requires.
     let mut order: Vec<&GearSolution> = train.gears.iter().filter(|g| g.number > 0).collect();
     order.sort_by_key(|g| g.number);
@@ -194,7 +225,7 @@ fn derive_from_train(
         hysteresis_bar: lim.hysteresis_pa / PA_PER_BAR,
         element_names: train.elements.iter().map(|e| e.name.clone()).collect(),
         torque_grid_nm: grid,
-        existing: existing_law(train, lim),
+        existing: existing_law(train, lim, t_max_nm),
         gears,
     };
     cal.validate("derived calibration")?;
@@ -266,21 +297,21 @@ pub fn to_toml(cal: &LinePressureCalibration, train: &GearTrain, sources: &str) 
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "# Existing law: P = min(Pmax, max(Pinit, offset + slope |T|)) in every gear and mode; the"
+        "# Existing law: P = min(Pmax, offset + slope |T|) with offset = Pinit, in every gear and mode;"
     );
     let _ = writeln!(
         s,
-        "# smallest such line that covers every forward gear in EV and HEV (reverse excluded)."
+        "# the smallest slope that covers every forward gear in EV and HEV (reverse excluded)."
     );
     let _ = writeln!(s, "[existing]");
     let _ = writeln!(
         s,
-        "offset_bar = {}  # [D] Phys + largest kiss-point pressure",
+        "offset_bar = {}  # [D] regulator floor Pinit: the law rises from it",
         num(cal.existing.offset_bar)
     );
     let _ = writeln!(
         s,
-        "slope_bar_per_nm = {}  # [D] largest |N_i| / C_i over forward gears and modes",
+        "slope_bar_per_nm = {}  # [D] max over forward gears, modes and T of (P_opt - Pinit) / T",
         num(cal.existing.slope_bar_per_nm)
     );
     for g in &cal.gears {
