@@ -8,7 +8,10 @@ use std::time::Duration;
 use hil_integration_tests::*;
 
 fn no_panic(stderr: &str) {
-    assert!(!stderr.contains("panicked"), "a process panicked:\n{stderr}");
+    assert!(
+        !stderr.contains("panicked"),
+        "a process panicked:\n{stderr}"
+    );
 }
 
 #[test]
@@ -25,7 +28,12 @@ fn sigkill_of_the_controller_at_20_seeded_steps_always_ends_in_failsafe() {
         let id = run_id(&format!("k{i}"));
         let out = dir.join(i.to_string());
         let mut plant = PlantProc::spawn(&[
-            "--run-id", &id, "--out", out.to_str().unwrap(), "--trace-decimation", "50",
+            "--run-id",
+            &id,
+            "--out",
+            out.to_str().unwrap(),
+            "--trace-decimation",
+            "50",
         ]);
         let mut ctrl = spawn_controller(&["--run-id", &id]);
         plant.wait_for_step(kill_step, Duration::from_secs(30));
@@ -37,13 +45,22 @@ fn sigkill_of_the_controller_at_20_seeded_steps_always_ends_in_failsafe() {
         let sm = read_summary(&out);
         assert_eq!(s(&sm, "exit_reason"), "controller_lost", "kill {i}");
         let start = sm["failsafe"]["start_step"].as_u64().expect("start_step");
-        assert!(start >= kill_step, "kill {i}: fail-safe at {start} before kill at {kill_step}");
+        assert!(
+            start >= kill_step,
+            "kill {i}: fail-safe at {start} before kill at {kill_step}"
+        );
         let (rows, _) = trace_rows(&out.join("trace.csv"));
         assert_eq!(rows as u64, u(&sm, "trace_rows_written"), "kill {i}");
         assert_eq!(u(&sm, "trace_rows_dropped"), 0, "kill {i}");
     }
-    let again = hil_run(&["--duration", "2", "--run-id", &run_id("after20"), "--out",
-        dir.join("again").to_str().unwrap()]);
+    let again = hil_run(&[
+        "--duration",
+        "2",
+        "--run-id",
+        &run_id("after20"),
+        "--out",
+        dir.join("again").to_str().unwrap(),
+    ]);
     assert_eq!(again.code(), Some(0), "{}", again.stderr());
 }
 
@@ -52,9 +69,8 @@ fn sigkill_of_the_plant_lets_the_controller_exit_cleanly_and_the_next_run_start(
     let _g = serial();
     let dir = scratch("killplant");
     let id = run_id("killplant");
-    let mut plant = PlantProc::spawn(&[
-        "--run-id", &id, "--out", dir.join("run").to_str().unwrap(),
-    ]);
+    let mut plant =
+        PlantProc::spawn(&["--run-id", &id, "--out", dir.join("run").to_str().unwrap()]);
     let mut ctrl = spawn_controller(&["--run-id", &id]);
     plant.wait_for_step(10_000, Duration::from_secs(30));
     signal(&plant.child, libc::SIGKILL);
@@ -70,8 +86,14 @@ fn sigkill_of_the_plant_lets_the_controller_exit_cleanly_and_the_next_run_start(
     assert_eq!(status.code(), Some(0), "{err}");
     assert!(err.contains("plant went away"), "{err}");
     // Same run id again: the dead plant's ports are cleaned at start-up.
-    let again = hil_run(&["--duration", "2", "--run-id", &id, "--out",
-        dir.join("again").to_str().unwrap()]);
+    let again = hil_run(&[
+        "--duration",
+        "2",
+        "--run-id",
+        &id,
+        "--out",
+        dir.join("again").to_str().unwrap(),
+    ]);
     assert_eq!(again.code(), Some(0), "{}", again.stderr());
 }
 
@@ -79,7 +101,14 @@ fn interrupt_hil_run(sig: i32, tag: &str) {
     let dir = scratch(tag);
     let out = dir.join("run");
     let mut child = Command::new(bin("hil"))
-        .args(["run", "--run-id", &run_id(tag), "--trace-decimation", "1", "--out"])
+        .args([
+            "run",
+            "--run-id",
+            &run_id(tag),
+            "--trace-decimation",
+            "1",
+            "--out",
+        ])
         .arg(&out)
         .arg("--json")
         .stdout(Stdio::piped())
@@ -131,13 +160,26 @@ fn a_controller_stalled_past_the_watchdog_gets_failsafe_then_control_back() {
     let _g = serial();
     let dir = scratch("stall");
     let r = hil_run(&[
-        "--duration", "20", "--run-id", &run_id("stall"), "--watchdog-ms", "100", "--out",
+        "--duration",
+        "20",
+        "--run-id",
+        &run_id("stall"),
+        "--watchdog-ms",
+        "100",
+        "--out",
         dir.join("run").to_str().unwrap(),
-        "--controller-arg=--fault-stall-at-step", "--controller-arg=5000",
-        "--controller-arg=--fault-stall-ms", "--controller-arg=400",
+        "--controller-arg=--fault-stall-at-step",
+        "--controller-arg=5000",
+        "--controller-arg=--fault-stall-ms",
+        "--controller-arg=400",
     ]);
     no_panic(&r.stderr());
-    assert_eq!(r.code(), Some(1), "a run with a fail-safe episode is a fault: {}", r.stderr());
+    assert_eq!(
+        r.code(),
+        Some(1),
+        "a run with a fail-safe episode is a fault: {}",
+        r.stderr()
+    );
     let sm = r.summary();
     assert_eq!(s(sm, "exit_reason"), "completed");
     assert_eq!(u(sm, "steps"), 20_000);
@@ -148,7 +190,10 @@ fn a_controller_stalled_past_the_watchdog_gets_failsafe_then_control_back() {
     assert!(start >= 5_000 && back > start, "fail-safe {start}..{back}");
     // While fail-safe the plant ran at 1 ms per step for the rest of the 400 ms stall.
     let fs_steps = u(sm, "failsafe_steps");
-    assert!((150..=400).contains(&fs_steps), "fail-safe steps {fs_steps}");
+    assert!(
+        (150..=400).contains(&fs_steps),
+        "fail-safe steps {fs_steps}"
+    );
 }
 
 #[test]
@@ -156,10 +201,16 @@ fn wrong_schema_version_and_wrong_step_are_rejected_and_counted() {
     let _g = serial();
     let dir = scratch("reject");
     let r = hil_run(&[
-        "--duration", "5", "--run-id", &run_id("reject"), "--out",
+        "--duration",
+        "5",
+        "--run-id",
+        &run_id("reject"),
+        "--out",
         dir.join("run").to_str().unwrap(),
-        "--controller-arg=--fault-bad-schema-at-step", "--controller-arg=1000",
-        "--controller-arg=--fault-bad-step-at-step", "--controller-arg=2000",
+        "--controller-arg=--fault-bad-schema-at-step",
+        "--controller-arg=1000",
+        "--controller-arg=--fault-bad-step-at-step",
+        "--controller-arg=2000",
     ]);
     assert_eq!(r.code(), Some(0), "{}", r.stderr());
     let rej = &r.summary()["rejected_commands"];
@@ -175,7 +226,14 @@ fn two_runs_at_once_with_different_ids_do_not_see_each_other() {
     let dir = scratch("pair");
     let spawn = |i: u32| {
         Command::new(bin("hil"))
-            .args(["run", "--duration", "20", "--json", "--run-id", &run_id(&format!("pair{i}"))])
+            .args([
+                "run",
+                "--duration",
+                "20",
+                "--json",
+                "--run-id",
+                &run_id(&format!("pair{i}")),
+            ])
             .arg("--out")
             .arg(dir.join(i.to_string()))
             .stdout(Stdio::piped())
@@ -184,11 +242,25 @@ fn two_runs_at_once_with_different_ids_do_not_see_each_other() {
             .expect("spawn")
     };
     let (a, b) = (spawn(0), spawn(1));
-    let (a, b) = (a.wait_with_output().expect("a"), b.wait_with_output().expect("b"));
-    let alone = hil_run(&["--duration", "20", "--transport", "in-process", "--out",
-        dir.join("alone").to_str().unwrap()]);
+    let (a, b) = (
+        a.wait_with_output().expect("a"),
+        b.wait_with_output().expect("b"),
+    );
+    let alone = hil_run(&[
+        "--duration",
+        "20",
+        "--transport",
+        "in-process",
+        "--out",
+        dir.join("alone").to_str().unwrap(),
+    ]);
     for o in [&a, &b] {
-        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let sm: Value = serde_json::from_slice(&o.stdout).expect("summary");
         assert_eq!(sm["rejected_commands"]["run_tag"].as_u64(), Some(0));
         assert_eq!(u(&sm, "stale_commands"), 0);
@@ -201,10 +273,18 @@ fn bad_input_to_the_binaries_exits_2_with_what_is_allowed() {
     let _g = serial();
     let r = hil_run(&["--pacing", "sometimes", "--duration", "1"]);
     assert_eq!(r.code(), Some(2));
-    assert!(r.stderr().contains("allowed lockstep or realtime"), "{}", r.stderr());
+    assert!(
+        r.stderr().contains("allowed lockstep or realtime"),
+        "{}",
+        r.stderr()
+    );
     let r = hil_run(&["--cycle", "/nonexistent/cycle.csv", "--duration", "1"]);
     assert_eq!(r.code(), Some(2), "{}", r.stderr());
-    assert!(r.stderr().contains("/nonexistent/cycle.csv"), "{}", r.stderr());
+    assert!(
+        r.stderr().contains("/nonexistent/cycle.csv"),
+        "{}",
+        r.stderr()
+    );
     let r = hil_run(&["--t0", "100", "--t1", "50"]);
     assert_eq!(r.code(), Some(2), "{}", r.stderr());
     let r = hil_run(&["--run-id", "a/b", "--duration", "1"]);

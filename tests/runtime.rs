@@ -11,11 +11,19 @@ fn shm_lockstep_digest_equals_in_process_digest_on_a_60_s_slice() {
     let _g = serial();
     let dir = scratch("slice60");
     let shm = hil_run(&[
-        "--duration", "60", "--run-id", &run_id("slice60"), "--out",
+        "--duration",
+        "60",
+        "--run-id",
+        &run_id("slice60"),
+        "--out",
         dir.join("shm").to_str().unwrap(),
     ]);
     let inp = hil_run(&[
-        "--duration", "60", "--transport", "in-process", "--out",
+        "--duration",
+        "60",
+        "--transport",
+        "in-process",
+        "--out",
         dir.join("inp").to_str().unwrap(),
     ]);
     assert_eq!(shm.code(), Some(0), "{}", shm.stderr());
@@ -30,9 +38,22 @@ fn shm_lockstep_digest_equals_in_process_digest_on_a_60_s_slice() {
     assert_eq!(f(a, "fuel_g"), f(b, "fuel_g"));
     // Every issue-5 key is in the summary.
     for key in [
-        "fuel_g", "fuel_soc_corrected_g", "distance_km", "soc_start", "soc_end", "slip_events",
-        "shifts", "mode_changes", "steps", "late_commands", "failsafe_steps", "wall_s",
-        "trace_digest", "strategy", "pacing", "transport",
+        "fuel_g",
+        "fuel_soc_corrected_g",
+        "distance_km",
+        "soc_start",
+        "soc_end",
+        "slip_events",
+        "shifts",
+        "mode_changes",
+        "steps",
+        "late_commands",
+        "failsafe_steps",
+        "wall_s",
+        "trace_digest",
+        "strategy",
+        "pacing",
+        "transport",
     ] {
         assert!(a.get(key).is_some(), "summary lacks {key}");
     }
@@ -50,11 +71,19 @@ fn shm_lockstep_digest_equals_in_process_digest_on_the_full_ftp72() {
     let _g = serial();
     let dir = scratch("full");
     let shm = hil_run(&[
-        "--run-id", &run_id("full"), "--trace-decimation", "0", "--out",
+        "--run-id",
+        &run_id("full"),
+        "--trace-decimation",
+        "0",
+        "--out",
         dir.join("shm").to_str().unwrap(),
     ]);
     let inp = hil_run(&[
-        "--transport", "in-process", "--trace-decimation", "0", "--out",
+        "--transport",
+        "in-process",
+        "--trace-decimation",
+        "0",
+        "--out",
         dir.join("inp").to_str().unwrap(),
     ]);
     assert_eq!(shm.code(), Some(0), "{}", shm.stderr());
@@ -78,8 +107,15 @@ fn two_lockstep_runs_give_the_same_digest() {
     let digests: Vec<String> = (0..2)
         .map(|i| {
             let r = hil_run(&[
-                "--t0", "200", "--duration", "30", "--strategy", "optimal", "--run-id",
-                &run_id(&format!("twice{i}")), "--out",
+                "--t0",
+                "200",
+                "--duration",
+                "30",
+                "--strategy",
+                "optimal",
+                "--run-id",
+                &run_id(&format!("twice{i}")),
+                "--out",
                 dir.join(i.to_string()).to_str().unwrap(),
             ]);
             assert_eq!(r.code(), Some(0), "{}", r.stderr());
@@ -94,7 +130,11 @@ fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
     let _g = serial();
     let dir = scratch("rt");
     let lock = hil_run(&[
-        "--duration", "3", "--run-id", &run_id("rtlock"), "--out",
+        "--duration",
+        "3",
+        "--run-id",
+        &run_id("rtlock"),
+        "--out",
         dir.join("lock").to_str().unwrap(),
     ]);
     assert_eq!(lock.code(), Some(0), "{}", lock.stderr());
@@ -104,8 +144,15 @@ fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
         let rt = hil_run(&[
             // SCHED_FIFO when permitted (the run says so when not): a loaded 2-vCPU host
             // otherwise delays event wake-ups past the budget.
-            "--duration", "3", "--pacing", "realtime", "--rt-priority", "50", "--run-id",
-            &run_id(&format!("rt{attempt}")), "--out",
+            "--duration",
+            "3",
+            "--pacing",
+            "realtime",
+            "--rt-priority",
+            "50",
+            "--run-id",
+            &run_id(&format!("rt{attempt}")),
+            "--out",
             dir.join(format!("rt{attempt}")).to_str().unwrap(),
         ]);
         assert_eq!(rt.code(), Some(0), "{}", rt.stderr());
@@ -130,8 +177,16 @@ fn a_killed_controller_sends_the_plant_failsafe_within_the_watchdog() {
     let out = dir.join("run");
     let watchdog_ms = 100.0;
     let mut plant = PlantProc::spawn(&[
-        "--run-id", &id, "--out", out.to_str().unwrap(), "--trace-decimation", "1",
-        "--pacing", "realtime", "--watchdog-ms", "100",
+        "--run-id",
+        &id,
+        "--out",
+        out.to_str().unwrap(),
+        "--trace-decimation",
+        "1",
+        "--pacing",
+        "realtime",
+        "--watchdog-ms",
+        "100",
     ]);
     let mut ctrl = spawn_controller(&["--run-id", &id, "--realtime"]);
     plant.wait_for_step(1_500, Duration::from_secs(20));
@@ -144,7 +199,10 @@ fn a_killed_controller_sends_the_plant_failsafe_within_the_watchdog() {
     assert!(stderr.contains("fail-safe"), "{stderr}");
     assert!(stderr.contains("controller_lost"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(exit_after < Duration::from_secs(5), "plant took {exit_after:?} to give up");
+    assert!(
+        exit_after < Duration::from_secs(5),
+        "plant took {exit_after:?} to give up"
+    );
     let sm = read_summary(&out);
     assert_eq!(s(&sm, "exit_reason"), "controller_lost");
     let fs = &sm["failsafe"];
@@ -163,8 +221,14 @@ fn a_killed_controller_sends_the_plant_failsafe_within_the_watchdog() {
     assert!(last_t >= start as f64 * 1e-3, "trace ends at {last_t} s");
 
     // A fresh run afterwards needs no cleanup.
-    let again = hil_run(&["--duration", "5", "--run-id", &run_id("afterkill"), "--out",
-        dir.join("again").to_str().unwrap()]);
+    let again = hil_run(&[
+        "--duration",
+        "5",
+        "--run-id",
+        &run_id("afterkill"),
+        "--out",
+        dir.join("again").to_str().unwrap(),
+    ]);
     assert_eq!(again.code(), Some(0), "{}", again.stderr());
     assert_eq!(s(again.summary(), "exit_reason"), "completed");
 }
@@ -176,8 +240,14 @@ fn a_killed_controller_in_lockstep_is_detected_by_the_wall_time_watchdog() {
     let id = run_id("killlock");
     let out = dir.join("run");
     let mut plant = PlantProc::spawn(&[
-        "--run-id", &id, "--out", out.to_str().unwrap(), "--trace-decimation", "10",
-        "--watchdog-ms", "100",
+        "--run-id",
+        &id,
+        "--out",
+        out.to_str().unwrap(),
+        "--trace-decimation",
+        "10",
+        "--watchdog-ms",
+        "100",
     ]);
     let mut ctrl = spawn_controller(&["--run-id", &id]);
     plant.wait_for_step(20_000, Duration::from_secs(30));

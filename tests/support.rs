@@ -160,7 +160,10 @@ impl PlantProc {
         let end = Instant::now() + timeout;
         while self.step < step {
             let left = end.saturating_duration_since(Instant::now());
-            assert!(!left.is_zero(), "plant did not reach step {step} in {timeout:?}");
+            assert!(
+                !left.is_zero(),
+                "plant did not reach step {step} in {timeout:?}"
+            );
             if let Ok(line) = self.lines.recv_timeout(left) {
                 let mut it = line.split_whitespace();
                 if it.next() == Some("progress") {

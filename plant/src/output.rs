@@ -123,7 +123,7 @@ impl TraceWriter {
     #[inline]
     pub fn offer(&mut self, step: u64, row: &TraceRow) {
         let Some(tx) = &self.tx else { return };
-        if step % self.decimation != 0 {
+        if !step.is_multiple_of(self.decimation) {
             return;
         }
         self.offered += 1;
@@ -283,4 +283,63 @@ pub fn write_run_outputs(
     }
     write_summary(dir, &summary)?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("hil-output-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        create_run_dir(&d).expect("dir");
+        d
+    }
+
+    #[test]
+    fn the_writer_keeps_every_nth_step_and_flushes_all_it_received_on_finish() {
+        let d = dir("dec");
+        let path = d.join("trace.csv");
+        let mut w = TraceWriter::start(&path, 3).expect("writer");
+        for k in 0..10u64 {
+            let row = TraceRow {
+                step: k,
+                time_s: (k + 1) as f64 * 1e-3,
+                ..TraceRow::default()
+            };
+            w.offer(k, &row);
+        }
+        let st = w.finish().expect("finish");
+        assert_eq!((st.offered, st.written, st.dropped), (4, 4, 0));
+        let text = std::fs::read_to_string(&path).expect("trace");
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 5);
+        assert!(lines[0].starts_with("time_s,"));
+        assert!(lines[4].starts_with("0.010"), "{}", lines[4]);
+    }
+
+    #[test]
+    fn decimation_zero_writes_no_trace() {
+        let d = dir("none");
+        let mut w = TraceWriter::start(&d.join("trace.csv"), 0).expect("writer");
+        w.offer(0, &TraceRow::default());
+        assert_eq!(w.finish().expect("finish"), TraceStats::default());
+        assert!(!d.join("trace.csv").exists());
+    }
+
+    #[test]
+    fn histograms_give_percentiles_and_an_interval_log() {
+        let d = dir("hist");
+        let mut h = LatencyHistogram::new("turnaround");
+        for v in 1..=1000u64 {
+            h.record(v * 1_000);
+        }
+        let f = h.figures();
+        assert_eq!(f.count, 1000);
+        assert!((f.p50_us - 500.0).abs() < 1.0, "{f:?}");
+        assert!((f.p99_us - 990.0).abs() < 1.0, "{f:?}");
+        let p = write_histograms(&d, &[&h], 1.0).expect("hlog");
+        let text = std::fs::read_to_string(p).expect("read");
+        assert!(text.contains("Tag=turnaround"), "{text}");
+    }
 }

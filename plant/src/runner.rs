@@ -62,7 +62,9 @@ pub enum RunnerConfigError {
         message: String,
     },
     /// A value out of range.
-    #[error("{origin}: key soc_correction.{key} = {value} is out of range; allowed: 0 < value <= 1")]
+    #[error(
+        "{origin}: key soc_correction.{key} = {value} is out of range; allowed: 0 < value <= 1"
+    )]
     Range {
         /// File name.
         origin: String,
@@ -483,7 +485,10 @@ impl PlantRunner {
     /// [`PlantRunner::record_step`], so that the bookkeeping overlaps the controller's work.
     #[inline]
     pub fn apply_command(&mut self, cmd: Option<&ControlCommand>) {
-        debug_assert!(!self.row_pending, "record_step was not called after the last step");
+        debug_assert!(
+            !self.row_pending,
+            "record_step was not called after the last step"
+        );
         let k = self.plant.step_index();
         self.fault_flags = 0;
         let good = match cmd {
@@ -544,7 +549,7 @@ impl PlantRunner {
         self.row_pending = false;
         let row = self.plant.trace_row();
         row.hash_into(&mut self.second);
-        if self.plant.step_index() % STEPS_PER_SECOND == 0 {
+        if self.plant.step_index().is_multiple_of(STEPS_PER_SECOND) {
             let d = self.second.digest();
             self.second_digests.push(d);
             self.digest.update(&d.to_le_bytes());
@@ -558,7 +563,7 @@ impl PlantRunner {
     /// is hashed once; the result changes with any bit of any row.
     pub fn trace_digest(&self) -> String {
         let mut total = self.digest.clone();
-        if self.plant.step_index() % STEPS_PER_SECOND != 0 {
+        if !self.plant.step_index().is_multiple_of(STEPS_PER_SECOND) {
             total.update(&self.second.digest().to_le_bytes());
         }
         format!("{:032x}", total.digest128())
@@ -567,7 +572,7 @@ impl PlantRunner {
     /// One digest per completed simulated second, then the partial last second if any.
     pub fn second_digests(&self) -> Vec<u64> {
         let mut v = self.second_digests.clone();
-        if self.plant.step_index() % STEPS_PER_SECOND != 0 {
+        if !self.plant.step_index().is_multiple_of(STEPS_PER_SECOND) {
             v.push(self.second.digest());
         }
         v
@@ -694,7 +699,7 @@ pub enum SetupError {
     Cycle(#[from] crate::cycle::CycleError),
     /// Plant construction.
     #[error(transparent)]
-    Plant(#[from] crate::PlantError),
+    Plant(#[from] Box<crate::PlantError>),
     /// Slice flags.
     #[error("{0}")]
     Slice(String),
@@ -771,19 +776,185 @@ impl RunnerSetup {
             None => RunnerConfig::builtin()?,
         };
         let full = crate::cycle::Cycle::resolve(&inputs.cycle)?;
-        let (t0_s, t1_s) =
-            slice_bounds(inputs.t0_s, inputs.t1_s, inputs.duration_s, full.duration_s())?;
+        let (t0_s, t1_s) = slice_bounds(
+            inputs.t0_s,
+            inputs.t1_s,
+            inputs.duration_s,
+            full.duration_s(),
+        )?;
         let cycle = if t0_s == 0.0 && t1_s == full.duration_s() {
             full
         } else {
             full.slice(t0_s, t1_s)
         };
-        let plant = Plant::new(&cfg, cycle)?;
+        let plant = Plant::new(&cfg, cycle).map_err(Box::new)?;
         Ok(Self {
             runner: PlantRunner::new(plant, run_tag, watchdog_steps),
             soc: SocCorrection::from_config(runner_cfg.soc_correction, &cfg),
             t0_s,
             t1_s,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlantConfig;
+    use crate::cycle::Cycle;
+
+    const TAG: u32 = 0xabcd;
+
+    fn runner(seconds: f64, watchdog_steps: u64) -> PlantRunner {
+        let cfg = PlantConfig::builtin().expect("built-in config");
+        let cycle = Cycle::builtin_ftp72().slice(0.0, seconds);
+        PlantRunner::new(Plant::new(&cfg, cycle).expect("plant"), TAG, watchdog_steps)
+    }
+
+    fn answer(r: &mut PlantRunner) -> ControlCommand {
+        let s = r.state();
+        ControlCommand {
+            header: s.header,
+            motor_torque_nm: 20.0,
+            lcsv_current_a: 0.5,
+            gear_cmd: 1,
+            ..ControlCommand::default()
+        }
+    }
+
+    #[test]
+    fn a_bad_command_is_rejected_by_reason_and_the_last_good_one_is_held() {
+        let mut a = runner(1.0, 100);
+        let mut b = runner(1.0, 100);
+        for k in 0..200u64 {
+            let good = answer(&mut a);
+            let _ = answer(&mut b);
+            a.apply(Some(&good));
+            let mut bad = good;
+            match k {
+                50 => bad.header.schema_version += 1,
+                60 => bad.header.run_tag ^= 1,
+                70 => bad.header.step += 1,
+                80 => bad.motor_torque_nm = f64::NAN,
+                _ => {}
+            }
+            b.apply(Some(&bad));
+        }
+        let r = b.rejections();
+        assert_eq!(
+            (r.schema_version, r.run_tag, r.step, r.nonfinite),
+            (1, 1, 1, 1)
+        );
+        assert_eq!(a.rejections().total(), 0);
+        // Held commands equal the good ones here, so the trajectories agree bit for bit.
+        assert_eq!(a.trace_digest(), b.trace_digest());
+        assert_eq!(b.late_commands(), 0);
+        assert_eq!(b.failsafe_record().episodes, 0);
+    }
+
+    #[test]
+    fn missing_commands_are_late_then_failsafe_after_the_watchdog_then_recover() {
+        let mut r = runner(1.0, 10);
+        for _ in 0..5 {
+            let c = answer(&mut r);
+            r.apply(Some(&c));
+        }
+        for _ in 0..25 {
+            let _ = r.state();
+            r.apply(None);
+        }
+        assert_eq!(
+            r.late_commands(),
+            10,
+            "late until the watchdog, fail-safe after"
+        );
+        let fs = r.failsafe_record();
+        assert_eq!(fs.episodes, 1);
+        assert_eq!(fs.start_step, Some(14));
+        assert!(r.in_failsafe());
+        let s = r.state();
+        assert_ne!(s.fault_flags & PlantState::FAULT_FAILSAFE, 0);
+        let c = answer(&mut r);
+        r.apply(Some(&c));
+        assert!(!r.in_failsafe());
+        assert_eq!(r.failsafe_record().recovered_step, Some(30));
+        let sm = r.summary(&RunInfo::default(), &soc_flat(270.0));
+        assert_eq!(sm.failsafe_steps, 16);
+        assert_eq!(sm.late_commands, 10);
+        assert_eq!(sm.steps, 31);
+    }
+
+    #[test]
+    fn the_digest_changes_with_one_different_command_and_repeats_otherwise() {
+        let run = |tweak: Option<u64>| {
+            let mut r = runner(2.0, 100);
+            while !r.done() {
+                let mut c = answer(&mut r);
+                if Some(c.header.step) == tweak {
+                    c.motor_torque_nm += 1e-9;
+                }
+                r.apply(Some(&c));
+            }
+            (r.trace_digest(), r.second_digests())
+        };
+        let (d0, s0) = run(None);
+        let (d1, _) = run(None);
+        let (d2, s2) = run(Some(1_500));
+        assert_eq!(d0, d1);
+        assert_ne!(d0, d2);
+        assert_eq!(s0.len(), 2);
+        assert_eq!(s0[0], s2[0], "second 0 is unchanged");
+        assert_ne!(s0[1], s2[1], "second 1 holds the difference");
+    }
+
+    fn soc_flat(v: f64) -> SocCorrection {
+        SocCorrection {
+            chain: EfficiencyChain {
+                eta_engine: 0.3,
+                eta_generator: 0.9,
+                eta_charge: 0.95,
+            },
+            fuel_lhv_j_per_g: 42_600.0,
+            fuel_density_g_per_l: 749.0,
+            capacity_as: 5.2 * 3_600.0,
+            ocv_soc: vec![0.0, 1.0],
+            ocv_v: vec![v, v],
+        }
+    }
+
+    #[test]
+    fn soc_correction_is_the_fuel_for_the_stored_energy_through_the_chain() {
+        let c = soc_flat(270.0);
+        let de = c.stored_energy_j(0.6, 0.55);
+        assert!((de - 5.2 * 3_600.0 * 270.0 * 0.05).abs() < 1e-6);
+        assert_eq!(c.stored_energy_j(0.6, 0.55), -c.stored_energy_j(0.55, 0.6));
+        let g = c.fuel_equivalent_g(0.6, 0.55);
+        assert!((g - de / (0.3 * 0.9 * 0.95 * 42_600.0)).abs() < 1e-9);
+        assert_eq!(c.fuel_equivalent_g(0.6, 0.6), 0.0);
+        // A sloped OCV table integrates exactly: mean of the end voltages on a linear piece.
+        let mut s = soc_flat(0.0);
+        s.ocv_v = vec![250.0, 290.0];
+        let de = s.stored_energy_j(1.0, 0.0);
+        assert!((de - 5.2 * 3_600.0 * 270.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_efficiency_out_of_range_names_the_key_and_what_is_allowed() {
+        let e = RunnerConfig::from_toml_str(
+            "[soc_correction]\neta_engine = 1.3\neta_generator = 0.9\neta_charge = 0.95\n",
+            "x.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("x.toml") && e.contains("eta_engine") && e.contains("1.3"),
+            "{e}"
+        );
+        assert!(e.contains("allowed"), "{e}");
+        let e = RunnerConfig::from_toml_str("[soc_correction]\neta = 1\n", "y.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("y.toml"), "{e}");
+        assert!(RunnerConfig::builtin().is_ok());
     }
 }

@@ -227,7 +227,12 @@ pub fn run_in_process_detailed(spec: &RunSpec) -> anyhow::Result<InProcessRun> {
     let mut info = RunInfo {
         run_id: spec.run_id.clone(),
         strategy: spec.strategy.as_str().into(),
-        pacing: if spec.realtime { "realtime" } else { "lockstep" }.into(),
+        pacing: if spec.realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        }
+        .into(),
         transport: "in-process".into(),
         wait: "none".into(),
         cycle: spec.inputs.cycle.clone(),
@@ -356,7 +361,12 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<
 }
 
 /// Spawns hil-plant and hil-controller for `args`, runs them to the end and reaps both.
-pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> anyhow::Result<ShmRun> {
+pub fn run_shm(
+    args: &Args,
+    run_id: &str,
+    out: &Path,
+    strategy: Strategy,
+) -> anyhow::Result<ShmRun> {
     let plant_bin = sibling("hil-plant")?;
     let ctrl_bin = sibling("hil-controller")?;
     let realtime = args.pacing == "realtime";
@@ -364,14 +374,25 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> any
     let distinct = args.pin && cores >= 2;
 
     let mut pc = Command::new(&plant_bin);
-    pc.args(["--run-id", run_id, "--cycle", &args.cycle, "--pacing", &args.pacing])
-        .args(["--wait", &args.wait, "--strategy", strategy.as_str()])
-        .arg("--out")
-        .arg(out)
-        .args(["--trace-decimation", &args.trace_decimation.to_string()])
-        .args(["--watchdog-ms", &args.watchdog_ms.to_string()])
-        .arg("--progress");
-    for (flag, v) in [("--t0", args.t0), ("--t1", args.t1), ("--duration", args.duration)] {
+    pc.args([
+        "--run-id",
+        run_id,
+        "--cycle",
+        &args.cycle,
+        "--pacing",
+        &args.pacing,
+    ])
+    .args(["--wait", &args.wait, "--strategy", strategy.as_str()])
+    .arg("--out")
+    .arg(out)
+    .args(["--trace-decimation", &args.trace_decimation.to_string()])
+    .args(["--watchdog-ms", &args.watchdog_ms.to_string()])
+    .arg("--progress");
+    for (flag, v) in [
+        ("--t0", args.t0),
+        ("--t1", args.t1),
+        ("--duration", args.duration),
+    ] {
         if let Some(v) = v {
             pc.args([flag, &v.to_string()]);
         }
@@ -383,7 +404,14 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> any
         pc.arg("--runner-config").arg(p);
     }
     let mut cc = Command::new(&ctrl_bin);
-    cc.args(["--run-id", run_id, "--strategy", strategy.as_str(), "--wait", &args.wait]);
+    cc.args([
+        "--run-id",
+        run_id,
+        "--strategy",
+        strategy.as_str(),
+        "--wait",
+        &args.wait,
+    ]);
     if realtime {
         cc.arg("--realtime");
     }
@@ -413,7 +441,9 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> any
     pc.stdout(Stdio::piped()).stderr(Stdio::inherit());
     cc.stdout(Stdio::null()).stderr(Stdio::inherit());
 
-    let mut plant = pc.spawn().with_context(|| format!("starting {}", plant_bin.display()))?;
+    let mut plant = pc
+        .spawn()
+        .with_context(|| format!("starting {}", plant_bin.display()))?;
     let mut ctrl = match cc.spawn() {
         Ok(c) => c,
         Err(e) => {
@@ -463,7 +493,10 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path, strategy: Strategy) -> any
             if let Some(s) = ctrl_status {
                 if !connected.load(Ordering::Relaxed) && forwarded.is_none() {
                     // The controller failed before connecting: do not let the plant wait for it.
-                    problems.push(format!("{} before connecting", describe("hil-controller", s)));
+                    problems.push(format!(
+                        "{} before connecting",
+                        describe("hil-controller", s)
+                    ));
                     send_signal(&plant, libc::SIGTERM);
                     forwarded = Some(libc::SIGTERM);
                 }
@@ -543,13 +576,22 @@ fn parse_strategy(s: &str) -> anyhow::Result<Strategy> {
 fn check_args(args: &Args) -> anyhow::Result<()> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
     if !matches!(args.transport.as_str(), "shm" | "in-process") {
-        return bad(format!("--transport '{}': allowed shm or in-process", args.transport));
+        return bad(format!(
+            "--transport '{}': allowed shm or in-process",
+            args.transport
+        ));
     }
     if !matches!(args.pacing.as_str(), "lockstep" | "realtime") {
-        return bad(format!("--pacing '{}': allowed lockstep or realtime", args.pacing));
+        return bad(format!(
+            "--pacing '{}': allowed lockstep or realtime",
+            args.pacing
+        ));
     }
     if !matches!(args.wait.as_str(), "spin" | "yield" | "event" | "auto") {
-        return bad(format!("--wait '{}': allowed spin, yield, event or auto", args.wait));
+        return bad(format!(
+            "--wait '{}': allowed spin, yield, event or auto",
+            args.wait
+        ));
     }
     if args.watchdog_ms == 0 {
         return bad("--watchdog-ms 0: allowed 1 or more".into());
@@ -559,7 +601,10 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
 
 /// One screen for people.
 pub fn print_human(s: &RunSummary, out: &Path) {
-    println!("run {} ({}, {}, {}, wait {})", s.run_id, s.transport, s.pacing, s.strategy, s.wait);
+    println!(
+        "run {} ({}, {}, {}, wait {})",
+        s.run_id, s.transport, s.pacing, s.strategy, s.wait
+    );
     println!(
         "  cycle {} [{:.0} s, {:.0} s]: {} of {} steps in {:.3} s ({:.0} steps/s); {}",
         s.cycle, s.t0_s, s.t1_s, s.steps, s.total_steps, s.wall_s, s.steps_per_s, s.exit_reason
@@ -607,7 +652,8 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     check_args(&args)?;
     let strategy = parse_strategy(&args.strategy)?;
     let run_id = args.run_id.clone().unwrap_or_else(default_run_id);
-    ServiceNames::for_run(&run_id).map_err(|e| anyhow::Error::new(BadInput(format!("--run-id: {e}"))))?;
+    ServiceNames::for_run(&run_id)
+        .map_err(|e| anyhow::Error::new(BadInput(format!("--run-id: {e}"))))?;
     let out = args
         .out
         .clone()

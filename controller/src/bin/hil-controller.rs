@@ -145,11 +145,15 @@ fn run(args: &Args) -> Result<u8, Failure> {
             args.pin_core.is_some() && args.peer_on_other_core,
         ),
         s => WaitStrategy::parse(s).ok_or_else(|| {
-            bad(anyhow::anyhow!("--wait '{s}': allowed spin, yield, event or auto"))
+            bad(anyhow::anyhow!(
+                "--wait '{s}': allowed spin, yield, event or auto"
+            ))
         })?,
     };
     if fifo && wait != WaitStrategy::Event {
-        eprintln!("hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling");
+        eprintln!(
+            "hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling"
+        );
         wait = wait.under_fifo();
     }
 
@@ -157,7 +161,10 @@ fn run(args: &Args) -> Result<u8, Failure> {
     match link.wait_for_peer(Duration::from_millis(args.connect_timeout_ms)) {
         Ok(()) => {}
         Err(shm_transport::TransportError::Interrupted(s)) => {
-            eprintln!("hil-controller: {} before the plant connected", signal_name(s));
+            eprintln!(
+                "hil-controller: {} before the plant connected",
+                signal_name(s)
+            );
             return Ok(EXIT_INTERRUPTED);
         }
         Err(e) => return Err(fault(e)),

@@ -189,10 +189,9 @@ fn setup(args: &Args) -> Result<Setup, Failure> {
 
 fn choose_wait(args: &Args, realtime: bool, fifo: bool) -> Result<WaitStrategy, Failure> {
     let w = match args.wait.as_str() {
-        "auto" => shm_transport::choose_wait(
-            realtime,
-            args.pin_core.is_some() && args.peer_on_other_core,
-        ),
+        "auto" => {
+            shm_transport::choose_wait(realtime, args.pin_core.is_some() && args.peer_on_other_core)
+        }
         s => WaitStrategy::parse(s).ok_or_else(|| {
             bad(anyhow::anyhow!(
                 "--wait '{s}': allowed spin, yield, event or auto"
@@ -313,7 +312,11 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     while !runner.done() {
         if let Some(sig) = termination_signal() {
             exit_reason = format!("interrupted:{}", signal_name(sig));
-            exit_detail = format!("{} received at step {}", signal_name(sig), runner.step_index());
+            exit_detail = format!(
+                "{} received at step {}",
+                signal_name(sig),
+                runner.step_index()
+            );
             code = EXIT_INTERRUPTED;
             break;
         }
@@ -478,7 +481,10 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
 
 /// Publishes the runner's current state, time-stamped; returns the send time.
 #[inline]
-fn publish(runner: &mut PlantRunner, link: &PlantLink) -> Result<u64, shm_transport::TransportError> {
+fn publish(
+    runner: &mut PlantRunner,
+    link: &PlantLink,
+) -> Result<u64, shm_transport::TransportError> {
     let mut state = runner.state();
     let t = now_ns();
     state.header.send_time_ns = t;
@@ -503,7 +509,8 @@ fn finish(
             info.latency.insert(h.name.to_string(), h.figures());
         }
     }
-    let summary = output::write_run_outputs(&args.out, &runner, &info, soc, hists).map_err(fault)?;
+    let summary =
+        output::write_run_outputs(&args.out, &runner, &info, soc, hists).map_err(fault)?;
     let what = if summary.exit_detail.is_empty() {
         summary.exit_reason.clone()
     } else {

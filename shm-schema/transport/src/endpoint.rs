@@ -54,7 +54,9 @@ pub fn cleanup_stale_resources() -> Result<(u64, u64), TransportError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| TransportError::Node(format!("listing nodes for stale-resource cleanup: {e:?}")))?;
+    .map_err(|e| {
+        TransportError::Node(format!("listing nodes for stale-resource cleanup: {e:?}"))
+    })?;
     Ok((cleaned, failed))
 }
 

@@ -6,7 +6,10 @@
 
 /// Number of cores this process may run on.
 pub fn core_count() -> usize {
-    core_affinity::get_core_ids().map(|c| c.len()).unwrap_or(1).max(1)
+    core_affinity::get_core_ids()
+        .map(|c| c.len())
+        .unwrap_or(1)
+        .max(1)
 }
 
 /// Pins the calling thread to the `index`-th core this process may run on.

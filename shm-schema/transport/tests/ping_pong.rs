@@ -17,7 +17,8 @@ fn ping_pong(wait: WaitStrategy, steps: u64) -> u64 {
     let id2 = id.clone();
     let ctrl = std::thread::spawn(move || {
         let mut link = ControllerLink::open_controller(&id2, wait).expect("controller link");
-        link.wait_for_peer(Duration::from_secs(5)).expect("plant connects");
+        link.wait_for_peer(Duration::from_secs(5))
+            .expect("plant connects");
         let mut last = None;
         let mut skipped = 0;
         let mut answered = 0u64;
@@ -46,7 +47,8 @@ fn ping_pong(wait: WaitStrategy, steps: u64) -> u64 {
         }
     });
     let mut link = PlantLink::open_plant(&id, wait).expect("plant link");
-    link.wait_for_peer(Duration::from_secs(5)).expect("controller connects");
+    link.wait_for_peer(Duration::from_secs(5))
+        .expect("controller connects");
     let mut stale = 0;
     for k in 0..steps {
         let s = PlantState {
