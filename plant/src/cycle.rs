@@ -105,6 +105,7 @@ pub struct Cycle {
     time_s: Vec<f64>,
     speed_mps: Vec<f64>,
     grade: Vec<f64>,
+    has_grade: bool,
 }
 
 impl Cycle {
@@ -242,11 +243,13 @@ impl Cycle {
         for t in &mut time_s {
             *t -= t0;
         }
+        let has_grade = grade.iter().any(|&g| g != 0.0);
         Ok(Self {
             name: file.to_string(),
             time_s,
             speed_mps,
             grade,
+            has_grade,
         })
     }
 
@@ -291,9 +294,44 @@ impl Cycle {
         self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
     }
 
+    /// Segment and fraction for time t, searching from `hint` (the segment of the previous
+    /// call), so that a forward-running caller pays O(1) per call.
+    #[inline]
+    fn locate_from(&self, hint: &mut usize, t: f64) -> (usize, f64) {
+        let ts = &self.time_s;
+        let n = ts.len();
+        if t <= ts[0] || t.is_nan() {
+            *hint = 0;
+            return (0, 0.0);
+        }
+        if t >= ts[n - 1] {
+            *hint = n - 2;
+            return (n - 2, 1.0);
+        }
+        let mut j = (*hint).min(n - 2);
+        while ts[j + 1] <= t {
+            j += 1;
+        }
+        while ts[j] > t {
+            j -= 1;
+        }
+        *hint = j;
+        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+    }
+
+    /// Target speed at time t, m/s, with a search hint (see [`Cycle::speed_at_mps`]).
+    #[inline]
+    pub fn speed_at_mps_from(&self, hint: &mut usize, t_s: f64) -> f64 {
+        let (j, f) = self.locate_from(hint, t_s);
+        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+    }
+
     /// Road grade at time t, rise over run (0.01 = 1 %).
     #[inline]
     pub fn grade_at(&self, t_s: f64) -> f64 {
+        if !self.has_grade {
+            return 0.0;
+        }
         let (j, f) = self.locate(t_s);
         self.grade[j] + f * (self.grade[j + 1] - self.grade[j])
     }
@@ -331,11 +369,13 @@ impl Cycle {
         time_s.push(b - a);
         speed_mps.push(self.speed_at_mps(b));
         grade.push(self.grade_at(b));
+        let has_grade = grade.iter().any(|&g| g != 0.0);
         Cycle {
             name: format!("{} [{a} s..{b} s]", self.name),
             time_s,
             speed_mps,
             grade,
+            has_grade,
         }
     }
 }
@@ -384,6 +424,16 @@ mod tests {
         assert!(matches!(e, CycleError::OutOfRange { row: 3, .. }), "{e}");
         let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,inf\n", "c.csv").unwrap_err();
         assert!(matches!(e, CycleError::OutOfRange { row: 3, .. }), "{e}");
+    }
+
+    #[test]
+    fn hinted_lookup_equals_the_binary_search_forwards_and_backwards() {
+        let c = Cycle::builtin_ftp72();
+        let mut hint = 0;
+        for k in (0..14_000).chain((0..14_000).rev()) {
+            let t = k as f64 * 0.1 - 1.0;
+            assert_eq!(c.speed_at_mps_from(&mut hint, t), c.speed_at_mps(t));
+        }
     }
 
     #[test]

@@ -69,6 +69,8 @@ pub struct DriverState {
     pub brake_pedal: f64,
     /// Target speed now, m/s.
     pub target_speed_mps: f64,
+    /// Cycle search hints for now and for the preview.
+    pub cursor: [usize; 2],
 }
 
 /// The cycle-following driver.
@@ -92,8 +94,8 @@ impl Driver {
     /// Pedals at time t for vehicle speed v; advances the integral by dt.
     pub fn step(&self, s: &mut DriverState, cycle: &Cycle, t_s: f64, speed_mps: f64, dt_s: f64) {
         let p = &self.p;
-        let target = cycle.speed_at_mps(t_s);
-        let preview = cycle.speed_at_mps(t_s + p.preview_s);
+        let target = cycle.speed_at_mps_from(&mut s.cursor[0], t_s);
+        let preview = cycle.speed_at_mps_from(&mut s.cursor[1], t_s + p.preview_s);
         s.target_speed_mps = target;
         if target <= 0.0 && preview <= 0.0 && speed_mps.abs() <= p.standstill_speed_mps {
             s.integral = 0.0;

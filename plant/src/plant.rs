@@ -611,8 +611,7 @@ impl Plant {
         let finite = self.chain.speed_rad_s.iter().all(|v| v.is_finite())
             && self.battery_state.soc.is_finite()
             && self.element_pressure_pa.iter().all(|v| v.is_finite())
-            && self.mode_clutch_pressure_pa.is_finite()
-            && self.totals.energy.residual_j().is_finite();
+            && self.mode_clutch_pressure_pa.is_finite();
         if !finite {
             fault |= PlantState::FAULT_NONFINITE_STATE;
             self.totals.nonfinite_steps += 1;

@@ -90,17 +90,23 @@ impl VehicleParams {
     /// The road's forces at speed v and grade (rise/run).
     #[inline]
     pub fn road_load(&self, speed_mps: f64, grade: f64) -> RoadLoad {
-        let theta = grade.atan();
+        // cos(atan(g)) = 1 / sqrt(1 + g^2), sin(atan(g)) = g / sqrt(1 + g^2).
+        let (cos, sin) = if grade == 0.0 {
+            (1.0, 0.0)
+        } else {
+            let h = (1.0 + grade * grade).sqrt();
+            (1.0 / h, grade / h)
+        };
         let mg = self.mass_kg * self.gravity_m_s2;
         RoadLoad {
-            rolling_n: self.rolling_resistance_coefficient * mg * theta.cos(),
+            rolling_n: self.rolling_resistance_coefficient * mg * cos,
             aero_n: 0.5
                 * self.air_density_kg_m3
                 * self.drag_coefficient
                 * self.frontal_area_m2
                 * speed_mps
                 * speed_mps.abs(),
-            grade_n: mg * theta.sin(),
+            grade_n: mg * sin,
         }
     }
 
@@ -140,6 +146,15 @@ mod tests {
         assert!((r.aero_n - aero).abs() < 1e-9);
         assert!((r.rolling_n - 0.009 * 1704.0 * 9.81).abs() < 1e-9);
         assert_eq!(r.grade_n, 0.0);
+    }
+
+    #[test]
+    fn grade_force_is_mg_sin_theta() {
+        let p = params();
+        let r = p.road_load(0.0, 0.1);
+        let theta = 0.1f64.atan();
+        assert!((r.grade_n - 1704.0 * 9.81 * theta.sin()).abs() < 1e-9);
+        assert!((r.rolling_n - 0.009 * 1704.0 * 9.81 * theta.cos()).abs() < 1e-9);
     }
 
     #[test]
