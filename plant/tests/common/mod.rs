@@ -41,7 +41,7 @@ impl Script {
         Self {
             engaged: gt.gears.iter().map(|g| g.engaged.clone()).collect(),
             gear_numbers: gt.gears.iter().map(|g| g.number).collect(),
-            hyd: cfg.hydraulics.clone(),
+            hyd: cfg.hydraulics,
             line_pa: 10.0e5,
             hev_from_s: 10.0,
             hev_until_s: 38.0,
