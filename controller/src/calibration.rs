@@ -516,7 +516,8 @@ impl ControllerCalibration {
         self.vehicle.gear_ratios.len()
     }
 
-    fn validate(&self, f: &str) -> Result<(), CalibrationError> {
+    /// Checks every value and table; `f` names the file in errors.
+    pub fn validate(&self, f: &str) -> Result<(), CalibrationError> {
         let v = &self.vehicle;
         if v.gear_ratios.is_empty() || v.gear_ratios.len() > shm_schema::MAX_ELEMENTS + 4 {
             return Err(CalibrationError::Count {

@@ -59,6 +59,8 @@ pub struct Controller {
 impl Controller {
     /// Builds the controller; fails if the calibration is inconsistent.
     pub fn try_new(cal: Calibration, strategy: Strategy) -> Result<Self, CalibrationError> {
+        cal.controller.validate("controller calibration")?;
+        cal.line_pressure.validate("line-pressure calibration")?;
         cal.check_consistent("calibration")?;
         Ok(Self {
             hpcu: hpcu::Hpcu::new(&cal)?,
@@ -413,6 +415,36 @@ mod tests {
             "ramp starts near the kiss point"
         );
         assert_eq!(c.counters().mode_changes, 1);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        #[test]
+        fn any_finite_state_gets_a_finite_command(
+            v in -5.0f64..60.0, w_in in -100.0f64..800.0, w_e in -50.0f64..800.0,
+            accel in -0.5f64..1.5, brake in -0.5f64..1.5, soc in -0.2f64..1.2,
+            gear in -3i32..9, phase in 0u32..6, clutch in 0u32..4,
+            tmax in -10.0f64..300.0, flow in -1e-4f64..1e-3, steps in 1u64..400,
+        ) {
+            let mut c = ctrl(Strategy::Optimal);
+            for k in 0..steps {
+                let s = PlantState {
+                    header: Header::new(k * 7 % 1000, 1),
+                    accel_pedal: accel, brake_pedal: brake, vehicle_speed_mps: v,
+                    input_speed_rad_s: w_in, engine_speed_rad_s: w_e,
+                    engine_max_torque_nm: tmax, motor_max_torque_nm: tmax, motor_min_torque_nm: -tmax,
+                    soc, battery_max_discharge_w: tmax * 100.0, battery_max_charge_w: tmax * 50.0,
+                    line_pressure_pa: 5e5, mop_flow_m3_s: flow, demand_flow_m3_s: flow * 0.5,
+                    gear, shift_phase: phase, mode_clutch_state: clutch,
+                    ..PlantState::default()
+                };
+                let cmd = c.update(&s);
+                proptest::prop_assert!(cmd.is_finite());
+                proptest::prop_assert!(cmd.friction_brake_torque_nm >= 0.0);
+                proptest::prop_assert!(cmd.lcsv_current_a >= 0.0 && cmd.lcsv_current_a <= 0.85 + 1e-12);
+            }
+            proptest::prop_assert_eq!(c.nonfinite_states(), 0);
+        }
     }
 
     #[test]
