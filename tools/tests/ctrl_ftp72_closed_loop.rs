@@ -309,6 +309,10 @@ fn removing_the_pressure_margin_makes_elements_slip() {
         .any(|(a, b)| a < b));
     cal.line_pressure = reduced;
     let run = closed_loop(Strategy::Optimal, cal);
+    println!(
+        "margin-free optimal map: {} slip events",
+        run.summary.slip_events
+    );
     assert!(
         run.summary.slip_events > 0,
         "without Pmargin the optimal map must let elements slip"
