@@ -441,6 +441,12 @@ pub fn run_shm(
     pc.stdout(Stdio::piped()).stderr(Stdio::inherit());
     cc.stdout(Stdio::null()).stderr(Stdio::inherit());
 
+    // A summary left by an earlier run in the same directory must not pass for this one.
+    let summary_path = out.join("summary.json");
+    if summary_path.exists() {
+        std::fs::remove_file(&summary_path)
+            .with_context(|| format!("removing the old {}", summary_path.display()))?;
+    }
     let mut plant = pc
         .spawn()
         .with_context(|| format!("starting {}", plant_bin.display()))?;
@@ -537,7 +543,6 @@ pub fn run_shm(
     }
     let plant_status = plant_status.context("plant status")?;
     let ctrl_status = ctrl_status.context("controller status")?;
-    let summary_path = out.join("summary.json");
     let summary = std::fs::read_to_string(&summary_path)
         .ok()
         .and_then(|s| serde_json::from_str::<RunSummary>(&s).ok());

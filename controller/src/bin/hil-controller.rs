@@ -157,6 +157,13 @@ fn run(args: &Args) -> Result<u8, Failure> {
         wait = wait.under_fifo();
     }
 
+    match shm_transport::cleanup_stale_resources() {
+        Ok((cleaned, failed)) if cleaned + failed > 0 => eprintln!(
+            "hil-controller: removed stale resources of {cleaned} dead node(s), {failed} could not be removed"
+        ),
+        Ok(_) => {}
+        Err(e) => eprintln!("hil-controller: stale-resource cleanup skipped: {e}"),
+    }
     let mut link = ControllerLink::open_controller(&args.run_id, wait).map_err(fault)?;
     match link.wait_for_peer(Duration::from_millis(args.connect_timeout_ms)) {
         Ok(()) => {}

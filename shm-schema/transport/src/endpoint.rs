@@ -354,6 +354,36 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         }
     }
 
+    /// One pause of a receive loop that found nothing: a poll (spin or yield, the clock read
+    /// every few polls) or a blocking event wait. Some(..) ends the receive.
+    #[inline]
+    fn pause(&self, polls: &mut u32, deadline_ns: u64) -> Result<Option<Wait>, TransportError> {
+        match self.wait {
+            WaitStrategy::Spin | WaitStrategy::Yield => {
+                *polls += 1;
+                if *polls >= POLLS_PER_CLOCK_READ {
+                    *polls = 0;
+                    if now_ns() >= deadline_ns {
+                        return Ok(Some(Wait::Timeout));
+                    }
+                    if termination_signal().is_some() {
+                        return Ok(Some(Wait::Interrupted));
+                    }
+                }
+                if self.wait == WaitStrategy::Yield {
+                    std::thread::yield_now();
+                } else {
+                    std::hint::spin_loop();
+                }
+                Ok(None)
+            }
+            WaitStrategy::Event => match self.wait_until(deadline_ns)? {
+                Wait::Ready => Ok(None),
+                w => Ok(Some(w)),
+            },
+        }
+    }
+
     #[inline]
     fn has_samples(&self) -> Result<bool, TransportError> {
         self.subscriber
@@ -397,6 +427,7 @@ impl PlantLink {
         deadline_ns: u64,
         stale: &mut u64,
     ) -> Result<Received<ControlCommand>, TransportError> {
+        let mut polls = 0u32;
         loop {
             while let Some(cmd) = self.try_recv()? {
                 if cmd.header.step < step {
@@ -405,10 +436,10 @@ impl PlantLink {
                 }
                 return Ok(Received::Sample(cmd));
             }
-            match self.wait_until(deadline_ns)? {
-                Wait::Ready => {}
-                Wait::Timeout => return Ok(Received::Timeout),
-                Wait::Interrupted => return Ok(Received::Interrupted),
+            match self.pause(&mut polls, deadline_ns)? {
+                None => {}
+                Some(Wait::Timeout) => return Ok(Received::Timeout),
+                Some(_) => return Ok(Received::Interrupted),
             }
         }
     }
@@ -436,6 +467,7 @@ impl ControllerLink {
         deadline_ns: u64,
         skipped: &mut u64,
     ) -> Result<Received<PlantState>, TransportError> {
+        let mut polls = 0u32;
         loop {
             let mut newest: Option<PlantState> = None;
             while let Some(s) = self.try_recv()? {
@@ -452,10 +484,10 @@ impl ControllerLink {
             if let Some(s) = newest {
                 return Ok(Received::Sample(s));
             }
-            match self.wait_until(deadline_ns)? {
-                Wait::Ready => {}
-                Wait::Timeout => return Ok(Received::Timeout),
-                Wait::Interrupted => return Ok(Received::Interrupted),
+            match self.pause(&mut polls, deadline_ns)? {
+                None => {}
+                Some(Wait::Timeout) => return Ok(Received::Timeout),
+                Some(_) => return Ok(Received::Interrupted),
             }
         }
     }
