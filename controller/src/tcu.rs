@@ -59,7 +59,8 @@ pub struct TcuOutput {
     pub line_pressure_target_pa: f64,
     /// EOP speed command, rad/s.
     pub eop_speed_rad_s: f64,
-    /// Input torque the line pressure was chosen for, N m.
+    /// Input torque the line pressure was chosen for, N m: the map torque with its lead and
+    /// reserve, k (T_map + tau dT_map/dt).
     pub input_torque_est_nm: f64,
     /// Pmax held for a shift.
     pub pmax_hold: bool,
