@@ -68,6 +68,14 @@ pub struct Args {
     /// Final busy-wait before each timer release, us (the real-time loop's technique).
     #[arg(long, default_value_t = 150)]
     pub spin_us: u64,
+    /// SCHED_FIFO priority of the real-time run and of the timer baseline (1-99), with
+    /// mlockall in the run. Default: 50 when this host permits SCHED_FIFO, else none.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Run the real-time part and the timer baseline under SCHED_OTHER even when SCHED_FIFO
+    /// is permitted.
+    #[arg(long, conflicts_with = "rt_priority")]
+    pub no_rt: bool,
     /// Line-pressure strategy of the closed-loop parts: existing or optimal.
     #[arg(long, default_value = "optimal")]
     pub strategy: String,
@@ -77,11 +85,18 @@ pub struct Args {
     /// Core index of the echo side (internal).
     #[arg(long, hide = true)]
     pub echo_core: Option<usize>,
+    /// SCHED_FIFO priority of the echo side (internal).
+    #[arg(long, hide = true)]
+    pub echo_rt_priority: Option<i32>,
 }
 
 /// Where in FTP-72 the real-time run starts, s: past the opening idle, into the first hill,
 /// so that the plant's step cost is that of driving.
 const REALTIME_T0_S: f64 = 20.0;
+
+/// SCHED_FIFO priority used when permitted and not given: mid-range, equal to the default of
+/// threaded interrupt handlers on PREEMPT_RT kernels, so that it does not preempt them.
+const DEFAULT_RT_PRIORITY: i32 = 50;
 
 const PARTS: [&str; 5] = ["host", "ipc", "step", "lockstep", "realtime"];
 
@@ -138,7 +153,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 args.wait
             ))
         })?;
-        ipc::echo(run_id, wait, args.echo_core)?;
+        ipc::echo(run_id, wait, args.echo_core, args.echo_rt_priority)?;
         return Ok(ExitCode::SUCCESS);
     }
     let parts: Vec<&str> = if args.parts.is_empty() {
@@ -179,6 +194,18 @@ pub fn main(args: Args) -> Result<ExitCode> {
             args.strategy
         ))
     })?;
+    if let Some(p) = args.rt_priority {
+        if !(1..=99).contains(&p) {
+            return Err(BadInput(format!("--rt-priority {p}: allowed 1 to 99")).into());
+        }
+    }
+    // The timer baseline runs under the same policy as the real-time loop it bounds.
+    let rt_priority = if args.no_rt {
+        None
+    } else {
+        let p = args.rt_priority.unwrap_or(DEFAULT_RT_PRIORITY);
+        host::fifo_permitted(p).then_some(p)
+    };
     let budget = Budget::new(args.quick, args.duration);
     let out = args
         .out
@@ -198,7 +225,13 @@ pub fn main(args: Args) -> Result<ExitCode> {
         // Core index 0 is where `hil run --pin` puts the plant server.
         let core = Some(0);
         let start = t0.elapsed();
-        let tb = host::timer_baseline(budget.timer_cycles, STEP_NS, args.spin_us * 1_000, core);
+        let tb = host::timer_baseline(
+            budget.timer_cycles,
+            STEP_NS,
+            args.spin_us * 1_000,
+            core,
+            rt_priority,
+        );
         let s = tb.summary();
         let mut v = serde_json::to_value(&info)?;
         let m = v.as_object_mut().context("host info is an object")?;
@@ -234,6 +267,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
             wait,
             ping_core: Some(0),
             echo_core: Some(if distinct { 1 } else { 0 }),
+            // Polling under SCHED_FIFO starves the peer and is throttled: never.
+            fifo_priority: None,
         };
         let start = t0.elapsed();
         let exe2 = exe.clone();
@@ -273,6 +308,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 wait: WaitStrategy::Event,
                 ping_core: Some(0),
                 echo_core: Some(if cores >= 2 { 1 } else { 0 }),
+                // As the real-time run: SCHED_FIFO when permitted.
+                fifo_priority: rt_priority,
             };
             let start = t0.elapsed();
             let exe2 = exe.clone();
@@ -287,6 +324,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 "event_round_trips_per_s".into(),
                 json!(pe.round_trips_per_s),
             );
+            m.insert("event_sched_fifo_priority".into(), json!(pe.fifo_priority));
             kept.push(Kept {
                 part: "ipc_limit",
                 tag: "event_rtt",
@@ -355,6 +393,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 pacing: "lockstep",
                 strategy: strategy.as_str(),
                 wait: wait.as_str(),
+                // Lockstep polls; never under SCHED_FIFO (RT throttling, starved peers).
+                rt_priority: None,
                 t0_s: None,
                 duration_s: budget.slice_s,
                 dir: &dir,
@@ -468,6 +508,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 pacing: "realtime",
                 strategy: strategy.as_str(),
                 wait: "auto",
+                rt_priority,
                 t0_s: Some(REALTIME_T0_S),
                 duration_s: Some(budget.realtime_s),
                 dir: &dir,
@@ -485,6 +526,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
             r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
         );
         m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
+        m.insert("sched_fifo_priority".into(), json!(rt_priority));
         m.insert("duration_s".into(), json!(budget.realtime_s));
         m.insert("steps".into(), json!(steps as u64));
         m.insert("wall_s".into(), json!(wall_s));

@@ -127,6 +127,16 @@ pub fn info() -> HostInfo {
     }
 }
 
+/// True when this process may switch a thread to SCHED_FIFO at `priority`: tried on a scratch
+/// thread that ends right after, so nothing else changes policy.
+pub fn fifo_permitted(priority: i32) -> bool {
+    std::thread::spawn(move || {
+        shm_transport::rt::try_sched_fifo(priority) == shm_transport::rt::RtOutcome::Granted
+    })
+    .join()
+    .unwrap_or(false)
+}
+
 /// Result of the timer baseline.
 pub struct TimerBaseline {
     /// Lateness after the final spin against the nominal release, ns.
@@ -143,6 +153,8 @@ pub struct TimerBaseline {
     pub slack_ns: Option<u64>,
     /// Core id the loop was pinned to, if any.
     pub core: Option<usize>,
+    /// SCHED_FIFO priority the loop ran at (None: SCHED_OTHER).
+    pub fifo_priority: Option<i32>,
     /// Wall time of the measurement.
     pub elapsed: Duration,
 }
@@ -158,6 +170,8 @@ pub struct TimerSummary {
     pub timer_slack_ns: Option<u64>,
     /// Core the measuring thread was pinned to.
     pub core: Option<usize>,
+    /// SCHED_FIFO priority of the measuring thread (None: SCHED_OTHER).
+    pub fifo_priority: Option<i32>,
     /// Lateness against the nominal release time.
     pub late: Percentiles,
     /// clock_nanosleep overshoot before the final spin (cyclictest's raw figure).
@@ -174,6 +188,7 @@ impl TimerBaseline {
             spin_us: self.spin_ns as f64 / 1e3,
             timer_slack_ns: self.slack_ns,
             core: self.core,
+            fifo_priority: self.fifo_priority,
             late: Percentiles::of(&self.late),
             sleep_overshoot: Percentiles::of(&self.sleep_overshoot),
             late_over_period: self.late_over_period,
@@ -190,10 +205,15 @@ pub fn timer_baseline(
     period_ns: u64,
     spin_ns: u64,
     core: Option<usize>,
+    fifo_priority: Option<i32>,
 ) -> TimerBaseline {
     let run = move || {
         let pinned = core.and_then(|c| shm_transport::rt::pin_to_core(c).ok());
         let slack_ok = set_timer_slack_ns(1);
+        // The thread ends with the measurement, so its policy needs no restoring.
+        let fifo = fifo_priority.filter(|p| {
+            shm_transport::rt::try_sched_fifo(*p) == shm_transport::rt::RtOutcome::Granted
+        });
         let mut late = hist::new_ns();
         let mut overshoot = hist::new_ns();
         let mut over = 0u64;
@@ -225,6 +245,7 @@ pub fn timer_baseline(
             spin_ns,
             slack_ns: if slack_ok { timer_slack_ns() } else { None },
             core: pinned,
+            fifo_priority: fifo,
             elapsed: t0.elapsed(),
         }
     };
@@ -263,7 +284,7 @@ mod tests {
 
     #[test]
     fn timer_baseline_records_one_sample_per_cycle() {
-        let b = timer_baseline(20, 1_000_000, 100_000, None);
+        let b = timer_baseline(20, 1_000_000, 100_000, None, None);
         assert_eq!(b.late.len(), 20);
         assert_eq!(b.sleep_overshoot.len(), 20);
         assert!(b.elapsed >= Duration::from_millis(19));

@@ -40,13 +40,24 @@ pub struct Placement {
     pub ping_core: Option<usize>,
     /// Core index of the echo side.
     pub echo_core: Option<usize>,
+    /// SCHED_FIFO priority of both sides (None: SCHED_OTHER). Only with event waits.
+    pub fifo_priority: Option<i32>,
 }
 
 /// The echo side: answers every state with a command of the same step until told to stop or
 /// until the measuring side goes away. Runs in the re-executed child.
-pub fn echo(run_id: &str, wait: WaitStrategy, core: Option<usize>) -> Result<()> {
+pub fn echo(
+    run_id: &str,
+    wait: WaitStrategy,
+    core: Option<usize>,
+    fifo_priority: Option<i32>,
+) -> Result<()> {
     shm_transport::quiet_iceoryx2_logs();
     pin(core);
+    if let Some(p) = fifo_priority {
+        // Refusal leaves the echo under SCHED_OTHER; the measuring side reports what it got.
+        let _ = shm_transport::rt::try_sched_fifo(p);
+    }
     let mut link = ControllerLink::open_controller(run_id, wait)
         .with_context(|| format!("opening the echo side of '{run_id}'"))?;
     link.wait_for_peer(CONNECT_TIMEOUT)
@@ -85,6 +96,8 @@ pub struct PingPong {
     pub round_trips_per_s: f64,
     /// Core id of the measuring side, if pinning worked.
     pub ping_core_id: Option<usize>,
+    /// SCHED_FIFO priority the measuring side got (None: SCHED_OTHER).
+    pub fifo_priority: Option<i32>,
     /// Wall time of the measured round trips.
     pub elapsed: Duration,
 }
@@ -110,7 +123,7 @@ impl Drop for Reaper {
 }
 
 /// Runs `warmup + rounds` round trips against an echo process spawned from `exe`. Pins the
-/// calling thread: call it on a thread of its own.
+/// calling thread (and may switch it to SCHED_FIFO): call it on a thread of its own.
 pub fn ping_pong(
     exe: &std::path::Path,
     placement: Placement,
@@ -136,6 +149,9 @@ pub fn ping_pong(
     if let Some(c) = placement.echo_core {
         cmd.args(["--echo-core", &c.to_string()]);
     }
+    if let Some(p) = placement.fifo_priority {
+        cmd.args(["--echo-rt-priority", &p.to_string()]);
+    }
     let mut child = Reaper(
         cmd.spawn()
             .with_context(|| format!("spawning {}", exe.display()))?,
@@ -143,6 +159,9 @@ pub fn ping_pong(
     link.wait_for_peer(CONNECT_TIMEOUT)
         .context("waiting for the echo process")?;
     let ping_core_id = pin(placement.ping_core);
+    let fifo = placement
+        .fifo_priority
+        .filter(|p| shm_transport::rt::try_sched_fifo(*p) == shm_transport::rt::RtOutcome::Granted);
 
     let mut rtt = hist::new_ns();
     let mut stale = 0u64;
@@ -189,6 +208,7 @@ pub fn ping_pong(
         round_trips_per_s: rounds as f64 / elapsed.as_secs_f64().max(1e-9),
         rtt,
         ping_core_id,
+        fifo_priority: fifo,
         elapsed,
     })
 }

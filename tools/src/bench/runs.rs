@@ -131,6 +131,8 @@ pub struct RunRequest<'a> {
     pub t0_s: Option<f64>,
     /// Slice length, s (None: to the end of the cycle).
     pub duration_s: Option<f64>,
+    /// SCHED_FIFO priority for both processes, with mlockall (None: neither).
+    pub rt_priority: Option<i32>,
     /// Run directory.
     pub dir: &'a Path,
 }
@@ -161,6 +163,9 @@ pub fn hil_run(exe: &Path, req: &RunRequest) -> Result<RunResult> {
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
+    if let Some(p) = req.rt_priority {
+        cmd.args(["--rt-priority", &p.to_string(), "--mlock"]);
+    }
     if let Some(t0) = req.t0_s {
         cmd.args(["--t0", &t0.to_string()]);
     }
