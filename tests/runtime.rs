@@ -264,3 +264,28 @@ fn a_killed_controller_in_lockstep_is_detected_by_the_wall_time_watchdog() {
     assert_eq!(u(&sm, "trace_rows_dropped"), 0);
     assert_eq!(rows as u64, u(&sm, "steps").div_ceil(10));
 }
+
+#[test]
+fn event_and_yield_waits_give_the_same_digest_in_lockstep() {
+    let _g = serial();
+    let dir = scratch("waits");
+    let digests: Vec<String> = ["yield", "event"]
+        .iter()
+        .map(|w| {
+            let r = hil_run(&[
+                "--duration",
+                "10",
+                "--wait",
+                w,
+                "--run-id",
+                &run_id(w),
+                "--out",
+                dir.join(w).to_str().unwrap(),
+            ]);
+            assert_eq!(r.code(), Some(0), "{}", r.stderr());
+            assert_eq!(s(r.summary(), "wait"), *w);
+            s(r.summary(), "trace_digest").to_string()
+        })
+        .collect();
+    assert_eq!(digests[0], digests[1]);
+}
