@@ -261,8 +261,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
 
     if parts.contains(&"ipc") {
-        // Yield hands the one core back and forth; spin and event use a core each.
-        let distinct = cores >= 2 && wait != WaitStrategy::Yield;
+        // As `hil run --pin` places plant and controller: core 0 and core 1 when there are two.
+        let distinct = cores >= 2;
         let placement = ipc::Placement {
             wait,
             ping_core: Some(0),
