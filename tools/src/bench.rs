@@ -59,13 +59,15 @@ pub struct Args {
     /// Length of the real-time run, s (default 60, 5 with --quick).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Wait strategy of the ping-pong: auto, spin, yield or event.
+    /// Wait strategy of the ping-pong and the lockstep run: auto, spin, yield or event (auto:
+    /// spin on distinct pinned cores, yield on one core).
     #[arg(long, default_value = "auto")]
     pub wait: String,
     /// Parts to run, comma-separated: host, ipc, step, lockstep, realtime (default all).
     #[arg(long, value_delimiter = ',')]
     pub parts: Vec<String>,
-    /// Final busy-wait before each timer release, us (the real-time loop's technique).
+    /// Final busy-wait before each release of the timer baseline, us (the plant server's
+    /// real-time loop spins its default 150 us).
     #[arg(long, default_value_t = 150)]
     pub spin_us: u64,
     /// SCHED_FIFO priority of the real-time run and of the timer baseline (1-99), with
