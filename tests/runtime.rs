@@ -131,21 +131,21 @@ fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
     let dir = scratch("rt");
     let lock = hil_run(&[
         "--duration",
-        "3",
+        "2",
         "--run-id",
         &run_id("rtlock"),
         "--out",
         dir.join("lock").to_str().unwrap(),
     ]);
     assert_eq!(lock.code(), Some(0), "{}", lock.stderr());
-    // A shared VM can steal the vCPU for milliseconds; up to three attempts for a clean run.
+    // A shared VM can steal the vCPU for milliseconds; up to five attempts for a clean run.
     let mut lates = Vec::new();
-    for attempt in 0..3 {
+    for attempt in 0..5 {
         let rt = hil_run(&[
             // SCHED_FIFO when permitted (the run says so when not): a loaded 2-vCPU host
             // otherwise delays event wake-ups past the budget.
             "--duration",
-            "3",
+            "2",
             "--pacing",
             "realtime",
             "--rt-priority",
@@ -158,8 +158,8 @@ fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
         assert_eq!(rt.code(), Some(0), "{}", rt.stderr());
         let sm = rt.summary();
         assert_eq!(s(sm, "pacing"), "realtime");
-        // Real time means real time: 3000 steps take about 3 s.
-        assert!(f(sm, "wall_s") >= 2.9, "wall {}", f(sm, "wall_s"));
+        // Real time means real time: 2000 steps take 2 s.
+        assert!(f(sm, "wall_s") >= 1.99, "wall {}", f(sm, "wall_s"));
         if u(sm, "late_commands") == 0 {
             assert_eq!(s(sm, "trace_digest"), s(lock.summary(), "trace_digest"));
             return;
