@@ -223,6 +223,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
     report.insert("quick".into(), json!(args.quick));
 
     if parts.contains(&"host") {
+        let cpu0 = host::cpu_times();
         let info = host::info();
         // Core index 0 is where `hil run --pin` puts the plant server.
         let core = Some(0);
@@ -241,6 +242,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
         m.insert("timer_late_over_period".into(), json!(s.late_over_period));
         flat(m, "timer_late", &s.late);
         flat(m, "timer_sleep_overshoot", &s.sleep_overshoot);
+        m.insert(
+            "steal_pct".into(),
+            json!(host::steal_pct(cpu0, host::cpu_times())),
+        );
         report.insert("host".into(), v);
         kept.push(Kept {
             part: "host",
@@ -263,6 +268,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
 
     if parts.contains(&"ipc") {
+        let cpu0 = host::cpu_times();
         // As `hil run --pin` places plant and controller: core 0 and core 1 when there are two.
         let distinct = cores >= 2;
         let placement = ipc::Placement {
@@ -337,10 +343,15 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 plot: true,
             });
         }
+        m.insert(
+            "steal_pct".into(),
+            json!(host::steal_pct(cpu0, host::cpu_times())),
+        );
         report.insert("ipc_limit".into(), Value::Object(m));
     }
 
     if parts.contains(&"step") {
+        let cpu0 = host::cpu_times();
         let start = t0.elapsed();
         // On core 0, where the lockstep run pins the plant server.
         let slice = budget.slice_s;
@@ -368,6 +379,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
             m.insert(key.into(), serde_json::to_value(p)?);
             flat(&mut m, key, &p);
         }
+        m.insert(
+            "steal_pct".into(),
+            json!(host::steal_pct(cpu0, host::cpu_times())),
+        );
         report.insert("step_cost".into(), Value::Object(m));
         for (tag, label, h) in [
             ("step", "in-process step (plant + controller)", sc.step),
@@ -387,6 +402,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
 
     if parts.contains(&"lockstep") {
+        let cpu0 = host::cpu_times();
         let start = t0.elapsed();
         let dir = out.join("lockstep");
         let r = runs::hil_run(
@@ -477,6 +493,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 _ => Value::Null,
             },
         );
+        m.insert(
+            "steal_pct".into(),
+            json!(host::steal_pct(cpu0, host::cpu_times())),
+        );
         report.insert("lockstep".into(), Value::Object(m));
         for (tag, h) in r.hists {
             if let Some(tag) = [
@@ -502,6 +522,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
 
     if parts.contains(&"realtime") {
+        let cpu0 = host::cpu_times();
         let start = t0.elapsed();
         let dir = out.join("realtime");
         let r = runs::hil_run(
@@ -580,6 +601,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 flat(&mut m, key, &p);
             }
         }
+        m.insert(
+            "steal_pct".into(),
+            json!(host::steal_pct(cpu0, host::cpu_times())),
+        );
         report.insert("realtime".into(), Value::Object(m));
         for (tag, h) in r.hists {
             if let Some(tag) = [
@@ -775,6 +800,19 @@ fn render_table(report: &Map<String, Value>) -> String {
             show(h.get("sched_rt_runtime_us").cloned()),
             show(h.get("timer_slack_ns").cloned()),
             show(h.get("timer_late_over_period").cloned()),
+        ));
+    }
+    let steal: Vec<String> = ["host", "ipc_limit", "step_cost", "lockstep", "realtime"]
+        .iter()
+        .filter_map(|p| {
+            let v = report.get(*p)?.get("steal_pct")?.as_f64()?;
+            Some(format!("{p} {v:.1}%"))
+        })
+        .collect();
+    if !steal.is_empty() {
+        s.push_str(&format!(
+            "CPU time stolen by the hypervisor during each part: {}\n",
+            steal.join(", ")
         ));
     }
     if report.contains_key("ipc_limit") {

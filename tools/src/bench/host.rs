@@ -127,6 +127,44 @@ pub fn info() -> HostInfo {
     }
 }
 
+/// Cumulative CPU time of all CPUs from the first line of /proc/stat, in clock ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CpuTimes {
+    /// user + nice + system + idle + iowait + irq + softirq + steal.
+    pub total: u64,
+    /// Time the hypervisor ran something else while this guest's vCPU wanted to run.
+    pub steal: u64,
+}
+
+/// Parses the aggregate `cpu` line of /proc/stat.
+pub fn parse_cpu_line(line: &str) -> Option<CpuTimes> {
+    let mut it = line.split_whitespace();
+    if it.next()? != "cpu" {
+        return None;
+    }
+    let v: Vec<u64> = it.take(8).map(|x| x.parse().ok()).collect::<Option<_>>()?;
+    if v.len() < 8 {
+        return None;
+    }
+    Some(CpuTimes {
+        total: v.iter().sum(),
+        steal: v[7],
+    })
+}
+
+/// The host's CPU times now, if /proc/stat is readable.
+pub fn cpu_times() -> Option<CpuTimes> {
+    let s = std::fs::read_to_string("/proc/stat").ok()?;
+    parse_cpu_line(s.lines().next()?)
+}
+
+/// Share of CPU time stolen by the hypervisor between two readings, percent.
+pub fn steal_pct(a: Option<CpuTimes>, b: Option<CpuTimes>) -> Option<f64> {
+    let (a, b) = (a?, b?);
+    let dt = b.total.checked_sub(a.total)?;
+    (dt > 0).then(|| 100.0 * b.steal.saturating_sub(a.steal) as f64 / dt as f64)
+}
+
 /// True when this process may switch a thread to SCHED_FIFO at `priority`: tried on a scratch
 /// thread that ends right after, so nothing else changes policy.
 pub fn fifo_permitted(priority: i32) -> bool {
@@ -280,6 +318,18 @@ mod tests {
             "PREEMPT_DYNAMIC"
         );
         assert!(preemption_from(Some("0"), None, "#1 SMP Thu").starts_with("none"));
+    }
+
+    #[test]
+    fn steal_share_is_read_from_the_eighth_cpu_field() {
+        let a = parse_cpu_line("cpu  100 0 50 800 0 0 0 50 0 0").unwrap();
+        let b = parse_cpu_line("cpu  200 0 100 1550 0 0 0 150 0 0").unwrap();
+        assert_eq!(a.total, 1000);
+        assert_eq!(a.steal, 50);
+        let pct = steal_pct(Some(a), Some(b)).unwrap();
+        assert!((pct - 10.0).abs() < 1e-9, "{pct}");
+        assert_eq!(parse_cpu_line("cpu0 1 2 3"), None);
+        assert_eq!(steal_pct(Some(a), Some(a)), None);
     }
 
     #[test]
