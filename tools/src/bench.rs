@@ -28,7 +28,7 @@ mod plot;
 mod runs;
 mod step;
 
-pub use host::preemption_from;
+pub use host::{cpu_times, preemption_from, steal_pct};
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

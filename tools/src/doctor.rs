@@ -379,22 +379,42 @@ fn check_stale_nodes(clean: bool) -> Finding {
     )
 }
 
-/// Is this a virtual machine? (cpuinfo hypervisor flag.)
-fn check_virtualisation(cpuinfo: &str) -> Finding {
+/// Steal above this share of CPU time over the sample makes the finding a warning, percent.
+const STEAL_WARN_PCT: f64 = 1.0;
+/// How long the steal sample lasts.
+const STEAL_SAMPLE: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Is this a virtual machine (cpuinfo hypervisor flag), and how much CPU time does the
+/// hypervisor steal from it (/proc/stat steal over a short sample)?
+fn check_virtualisation(cpuinfo: &str, steal_pct: Option<f64>) -> Finding {
     let vm = cpuinfo
         .lines()
         .filter(|l| l.starts_with("flags"))
         .any(|l| l.split_whitespace().any(|w| w == "hypervisor"));
+    let steal = match steal_pct {
+        Some(p) => format!(
+            "; {p:.1}% of CPU time stolen over {} s",
+            STEAL_SAMPLE.as_secs()
+        ),
+        None => String::new(),
+    };
+    let stealing = steal_pct.is_some_and(|p| p > STEAL_WARN_PCT);
     finding(
         "virtualisation",
-        if vm { Grade::Warn } else { Grade::Ok },
-        if vm {
-            "running under a hypervisor: the host can take a vCPU away for milliseconds".into()
+        if vm || stealing {
+            Grade::Warn
         } else {
-            "bare metal".into()
+            Grade::Ok
         },
-        "for hard real time run on bare metal, or pin the vCPUs to dedicated host cores \
-         (e.g. libvirt <vcpupin>, and isolate those host cores)",
+        if vm {
+            format!(
+                "running under a hypervisor: the host can take a vCPU away for milliseconds{steal}"
+            )
+        } else {
+            format!("bare metal{steal}")
+        },
+        "for hard real time run on bare metal, or give the guest dedicated host cores \
+         (pin its vCPUs, e.g. libvirt <vcpupin>, isolate those host cores, do not overcommit)",
     )
 }
 
@@ -421,7 +441,14 @@ pub fn findings(clean: bool) -> Vec<Finding> {
         check_mlock(),
         check_shm(),
         check_stale_nodes(clean),
-        check_virtualisation(&std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default()),
+        check_virtualisation(
+            &std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default(),
+            {
+                let a = crate::bench::cpu_times();
+                std::thread::sleep(STEAL_SAMPLE);
+                crate::bench::steal_pct(a, crate::bench::cpu_times())
+            },
+        ),
     ]
 }
 
@@ -496,6 +523,21 @@ mod tests {
         assert_eq!(grade_shm(64 << 20, 1 << 20).grade, Grade::Fail);
         assert_eq!(grade_shm(64 << 20, 32 << 20).grade, Grade::Warn);
         assert_eq!(grade_shm(1 << 30, 512 << 20).grade, Grade::Ok);
+    }
+
+    #[test]
+    fn steal_time_warns_even_on_bare_metal() {
+        assert_eq!(
+            check_virtualisation("flags : fpu sse2", Some(0.0)).grade,
+            Grade::Ok
+        );
+        assert_eq!(
+            check_virtualisation("flags : fpu sse2", Some(5.0)).grade,
+            Grade::Warn
+        );
+        let vm = check_virtualisation("flags : fpu hypervisor", Some(12.5));
+        assert_eq!(vm.grade, Grade::Warn);
+        assert!(vm.found.contains("12.5%"), "{}", vm.found);
     }
 
     #[test]
