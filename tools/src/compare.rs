@@ -116,6 +116,9 @@ pub struct Comparison {
     pub improvement_raw_pct: f64,
     /// MOP energy saving, %.
     pub mop_saving_pct: f64,
+    /// How much lower the optimal run's mean line pressure is in 4th gear than in 2nd, both in
+    /// HEV (the paper's regions E and C of Figure 15: about 18 %), %.
+    pub optimal_4th_below_2nd_hev_pct: Option<f64>,
     /// The paper's figures for FTP-72.
     pub paper: BTreeMap<String, f64>,
 }
@@ -280,6 +283,13 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
         improvement_pct: pct_saving(existing.fuel_soc_corrected_g, optimal.fuel_soc_corrected_g),
         improvement_raw_pct: pct_saving(existing.fuel_g, optimal.fuel_g),
         mop_saving_pct: pct_saving(existing.mop_j, optimal.mop_j),
+        optimal_4th_below_2nd_hev_pct: match (
+            optimal.mean_line_pressure_bar.get("2/HEV"),
+            optimal.mean_line_pressure_bar.get("4/HEV"),
+        ) {
+            (Some(&p2), Some(&p4)) => Some(pct_saving(p2, p4)),
+            _ => None,
+        },
         existing,
         optimal,
         paper,
@@ -411,6 +421,12 @@ pub fn table(c: &Comparison) -> String {
             o.mean_line_pressure_moving_bar
         )
     );
+    if let Some(d) = c.optimal_4th_below_2nd_hev_pct {
+        let _ = writeln!(
+            s,
+            "| optimal: 4th below 2nd (HEV), % | | {d:.1} | | about 18 % |"
+        );
+    }
     let _ = writeln!(
         s,
         "| slip events | {} | {} | | 0 |",
