@@ -294,7 +294,7 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
         optimal,
         paper,
     };
-    write_figures(out, &traces[0], &traces[1])?;
+    write_figures(out, &traces[0], &traces[1], args.t0.unwrap_or(0.0))?;
     std::fs::write(
         out.join("compare.json"),
         serde_json::to_string_pretty(&c)? + "\n",
@@ -306,7 +306,8 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
 }
 
 /// Figure 15 (region Q, 345-360 s, when the slice covers it) and Figure 16 (cumulative fuel).
-fn write_figures(out: &Path, ex: &Trace, op: &Trace) -> Result<()> {
+/// Trace time starts at 0 at the slice start `t0_s`; region Q is placed in cycle time.
+fn write_figures(out: &Path, ex: &Trace, op: &Trace, t0_s: f64) -> Result<()> {
     let t_ex = ex.col("time_s")?;
     let t_op = op.col("time_s")?;
     let (t_first, t_last) = match (t_ex.first(), t_ex.last()) {
@@ -326,7 +327,7 @@ fn write_figures(out: &Path, ex: &Trace, op: &Trace) -> Result<()> {
             ],
         }],
     )?;
-    let q = (345.0_f64.max(t_first), 360.0_f64.min(t_last));
+    let q = ((345.0 - t0_s).max(t_first), (360.0 - t0_s).min(t_last));
     if q.1 - q.0 < 1.0 {
         return Ok(());
     }
