@@ -12,6 +12,7 @@ pub mod golden;
 pub mod map;
 pub mod ool;
 pub mod run;
+pub mod soak;
 pub mod study;
 
 pub use exit::BadInput;

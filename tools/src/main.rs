@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, study};
+use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, soak, study};
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
 #[derive(Parser)]
@@ -37,6 +37,8 @@ enum Command {
     Golden(golden::Args),
     /// Derive the engine's optimal operating line from its BSFC map (controller calibration).
     Ool(ool::Args),
+    /// Long real-time run: memory growth, trace rows kept, late commands.
+    Soak(soak::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::Doctor(a) => doctor::main(a),
         Command::Golden(a) => golden::main(a),
         Command::Ool(a) => ool::main(a),
+        Command::Soak(a) => soak::main(a),
     };
     match result {
         Ok(code) => code,
