@@ -25,6 +25,8 @@ const STOP_STEP: u64 = u64::MAX;
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 /// Longest wait for one answer before the measuring side checks on the echo process.
 const ANSWER_SLICE_NS: u64 = 200_000_000;
+/// Longest wait for one answer before the ping-pong fails.
+const ANSWER_GIVE_UP_NS: u64 = 10_000_000_000;
 
 /// Pins the calling thread to the `index`-th allowed core; returns the core id if it worked.
 pub fn pin(index: Option<usize>) -> Option<usize> {
@@ -177,18 +179,24 @@ pub fn ping_pong(
         let t0 = now_ns();
         state.header.send_time_ns = t0;
         link.send(state)?;
+        let mut slice_end = t0 + ANSWER_SLICE_NS;
         loop {
-            match link.receive_command(k, t0 + ANSWER_SLICE_NS, &mut stale)? {
+            match link.receive_command(k, slice_end, &mut stale)? {
                 Received::Sample(c) if c.header.step == k => break,
                 Received::Sample(_) => continue,
                 Received::Timeout => {
+                    // A stalled peer (descheduled, throttled, its vCPU stolen) is a measurement;
+                    // a dead one or one silent for ANSWER_GIVE_UP_NS is a failure.
                     if let Ok(Some(st)) = child.0.try_wait() {
                         bail!("the echo process exited during the ping-pong ({st})");
                     }
-                    bail!(
-                        "no answer to round trip {k} within {} ms",
-                        ANSWER_SLICE_NS / 1_000_000
-                    );
+                    if now_ns() - t0 > ANSWER_GIVE_UP_NS {
+                        bail!(
+                            "no answer to round trip {k} within {} s",
+                            ANSWER_GIVE_UP_NS / 1_000_000_000
+                        );
+                    }
+                    slice_end += ANSWER_SLICE_NS;
                 }
                 Received::Interrupted => bail!("interrupted"),
             }
