@@ -222,415 +222,453 @@ pub fn main(args: Args) -> Result<ExitCode> {
     let t0 = std::time::Instant::now();
     let mut report = Map::new();
     let mut kept: Vec<Kept> = Vec::new();
+    // A part that fails is reported with its error; the others still run.
+    let mut failed: Vec<&str> = Vec::new();
     report.insert("quick".into(), json!(args.quick));
 
     if parts.contains(&"host") {
-        let cpu0 = host::cpu_times();
-        let info = host::info();
-        // Core index 0 is where `hil run --pin` puts the plant server.
-        let core = Some(0);
-        let start = t0.elapsed();
-        let tb = host::timer_baseline(
-            budget.timer_cycles,
-            STEP_NS,
-            args.spin_us * 1_000,
-            core,
-            rt_priority,
-        );
-        let s = tb.summary();
-        let mut v = serde_json::to_value(&info)?;
-        let m = v.as_object_mut().context("host info is an object")?;
-        m.insert("timer".into(), serde_json::to_value(&s)?);
-        m.insert("timer_late_over_period".into(), json!(s.late_over_period));
-        flat(m, "timer_late", &s.late);
-        flat(m, "timer_sleep_overshoot", &s.sleep_overshoot);
-        m.insert(
-            "steal_pct".into(),
-            json!(host::steal_pct(cpu0, host::cpu_times())),
-        );
-        report.insert("host".into(), v);
-        kept.push(Kept {
-            part: "host",
-            tag: "timer_late",
-            label: "timer lateness (sleep + spin)".into(),
-            hist: tb.late,
-            start,
-            duration: tb.elapsed,
-            plot: true,
-        });
-        kept.push(Kept {
-            part: "host",
-            tag: "timer_sleep_overshoot",
-            label: "clock_nanosleep overshoot".into(),
-            hist: tb.sleep_overshoot,
-            start,
-            duration: tb.elapsed,
-            plot: false,
-        });
+        let r = (|| -> Result<()> {
+            let cpu0 = host::cpu_times();
+            let info = host::info();
+            // Core index 0 is where `hil run --pin` puts the plant server.
+            let core = Some(0);
+            let start = t0.elapsed();
+            let tb = host::timer_baseline(
+                budget.timer_cycles,
+                STEP_NS,
+                args.spin_us * 1_000,
+                core,
+                rt_priority,
+            );
+            let s = tb.summary();
+            let mut v = serde_json::to_value(&info)?;
+            let m = v.as_object_mut().context("host info is an object")?;
+            m.insert("timer".into(), serde_json::to_value(&s)?);
+            m.insert("timer_late_over_period".into(), json!(s.late_over_period));
+            flat(m, "timer_late", &s.late);
+            flat(m, "timer_sleep_overshoot", &s.sleep_overshoot);
+            m.insert(
+                "steal_pct".into(),
+                json!(host::steal_pct(cpu0, host::cpu_times())),
+            );
+            report.insert("host".into(), v);
+            kept.push(Kept {
+                part: "host",
+                tag: "timer_late",
+                label: "timer lateness (sleep + spin)".into(),
+                hist: tb.late,
+                start,
+                duration: tb.elapsed,
+                plot: true,
+            });
+            kept.push(Kept {
+                part: "host",
+                tag: "timer_sleep_overshoot",
+                label: "clock_nanosleep overshoot".into(),
+                hist: tb.sleep_overshoot,
+                start,
+                duration: tb.elapsed,
+                plot: false,
+            });
+            Ok(())
+        })();
+        if let Err(e) = r {
+            failed.push("host");
+            report.insert("host".into(), json!({ "error": format!("{e:#}") }));
+        }
     }
 
     if parts.contains(&"ipc") {
-        let cpu0 = host::cpu_times();
-        // As `hil run --pin` places plant and controller: core 0 and core 1 when there are two.
-        let distinct = cores >= 2;
-        let placement = ipc::Placement {
-            wait,
-            ping_core: Some(0),
-            echo_core: Some(if distinct { 1 } else { 0 }),
-            // Polling under SCHED_FIFO starves the peer and is throttled: never.
-            fifo_priority: None,
-        };
-        let start = t0.elapsed();
-        let exe2 = exe.clone();
-        let (w, r) = (budget.ipc_warmup, budget.ipc_rounds);
-        let pp = std::thread::spawn(move || ipc::ping_pong(&exe2, placement, w, r))
-            .join()
-            .map_err(|_| anyhow::anyhow!("the ping-pong thread panicked"))??;
-        let p = Percentiles::of(&pp.rtt);
-        let mut m = Map::new();
-        m.insert("wait".into(), json!(placement.wait.as_str()));
-        m.insert("ping_core_index".into(), json!(placement.ping_core));
-        m.insert("echo_core_index".into(), json!(placement.echo_core));
-        m.insert(
-            "state_bytes".into(),
-            json!(std::mem::size_of::<shm_schema::PlantState>()),
-        );
-        m.insert(
-            "command_bytes".into(),
-            json!(std::mem::size_of::<shm_schema::ControlCommand>()),
-        );
-        m.insert("round_trips_per_s".into(), json!(pp.round_trips_per_s));
-        m.insert("ping_core_id".into(), json!(pp.ping_core_id));
-        m.insert("rtt".into(), serde_json::to_value(p)?);
-        flat(&mut m, "rtt", &p);
-        kept.push(Kept {
-            part: "ipc_limit",
-            tag: "rtt",
-            label: format!("iceoryx2 RTT ({})", placement.wait.as_str()),
-            hist: pp.rtt,
-            start,
-            duration: pp.elapsed,
-            plot: true,
-        });
-        // The real-time loop blocks on events between ticks: its own floor is the event RTT.
-        if wait != WaitStrategy::Event {
-            let ev = ipc::Placement {
-                wait: WaitStrategy::Event,
+        let r = (|| -> Result<()> {
+            let cpu0 = host::cpu_times();
+            // As `hil run --pin` places plant and controller: core 0 and core 1 when there are two.
+            let distinct = cores >= 2;
+            let placement = ipc::Placement {
+                wait,
                 ping_core: Some(0),
-                echo_core: Some(if cores >= 2 { 1 } else { 0 }),
-                // As the real-time run: SCHED_FIFO when permitted.
-                fifo_priority: rt_priority,
+                echo_core: Some(if distinct { 1 } else { 0 }),
+                // Polling under SCHED_FIFO starves the peer and is throttled: never.
+                fifo_priority: None,
             };
             let start = t0.elapsed();
             let exe2 = exe.clone();
-            let (w, r) = (budget.ipc_warmup / 10, budget.ipc_rounds / 10);
-            let pe = std::thread::spawn(move || ipc::ping_pong(&exe2, ev, w, r))
+            let (w, r) = (budget.ipc_warmup, budget.ipc_rounds);
+            let pp = std::thread::spawn(move || ipc::ping_pong(&exe2, placement, w, r))
                 .join()
-                .map_err(|_| anyhow::anyhow!("the event ping-pong thread panicked"))??;
-            let p = Percentiles::of(&pe.rtt);
-            m.insert("event_rtt".into(), serde_json::to_value(p)?);
-            flat(&mut m, "event_rtt", &p);
+                .map_err(|_| anyhow::anyhow!("the ping-pong thread panicked"))??;
+            let p = Percentiles::of(&pp.rtt);
+            let mut m = Map::new();
+            m.insert("wait".into(), json!(placement.wait.as_str()));
+            m.insert("ping_core_index".into(), json!(placement.ping_core));
+            m.insert("echo_core_index".into(), json!(placement.echo_core));
             m.insert(
-                "event_round_trips_per_s".into(),
-                json!(pe.round_trips_per_s),
+                "state_bytes".into(),
+                json!(std::mem::size_of::<shm_schema::PlantState>()),
             );
-            m.insert("event_sched_fifo_priority".into(), json!(pe.fifo_priority));
+            m.insert(
+                "command_bytes".into(),
+                json!(std::mem::size_of::<shm_schema::ControlCommand>()),
+            );
+            m.insert("round_trips_per_s".into(), json!(pp.round_trips_per_s));
+            m.insert("ping_core_id".into(), json!(pp.ping_core_id));
+            m.insert("rtt".into(), serde_json::to_value(p)?);
+            flat(&mut m, "rtt", &p);
             kept.push(Kept {
                 part: "ipc_limit",
-                tag: "event_rtt",
-                label: "iceoryx2 RTT (event, the real-time wait)".into(),
-                hist: pe.rtt,
+                tag: "rtt",
+                label: format!("iceoryx2 RTT ({})", placement.wait.as_str()),
+                hist: pp.rtt,
                 start,
-                duration: pe.elapsed,
+                duration: pp.elapsed,
                 plot: true,
             });
+            // The real-time loop blocks on events between ticks: its own floor is the event RTT.
+            if wait != WaitStrategy::Event {
+                let ev = ipc::Placement {
+                    wait: WaitStrategy::Event,
+                    ping_core: Some(0),
+                    echo_core: Some(if cores >= 2 { 1 } else { 0 }),
+                    // As the real-time run: SCHED_FIFO when permitted.
+                    fifo_priority: rt_priority,
+                };
+                let start = t0.elapsed();
+                let exe2 = exe.clone();
+                let (w, r) = (budget.ipc_warmup / 10, budget.ipc_rounds / 10);
+                let pe = std::thread::spawn(move || ipc::ping_pong(&exe2, ev, w, r))
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("the event ping-pong thread panicked"))??;
+                let p = Percentiles::of(&pe.rtt);
+                m.insert("event_rtt".into(), serde_json::to_value(p)?);
+                flat(&mut m, "event_rtt", &p);
+                m.insert(
+                    "event_round_trips_per_s".into(),
+                    json!(pe.round_trips_per_s),
+                );
+                m.insert("event_sched_fifo_priority".into(), json!(pe.fifo_priority));
+                kept.push(Kept {
+                    part: "ipc_limit",
+                    tag: "event_rtt",
+                    label: "iceoryx2 RTT (event, the real-time wait)".into(),
+                    hist: pe.rtt,
+                    start,
+                    duration: pe.elapsed,
+                    plot: true,
+                });
+            }
+            m.insert(
+                "steal_pct".into(),
+                json!(host::steal_pct(cpu0, host::cpu_times())),
+            );
+            report.insert("ipc_limit".into(), Value::Object(m));
+            Ok(())
+        })();
+        if let Err(e) = r {
+            failed.push("ipc_limit");
+            report.insert("ipc_limit".into(), json!({ "error": format!("{e:#}") }));
         }
-        m.insert(
-            "steal_pct".into(),
-            json!(host::steal_pct(cpu0, host::cpu_times())),
-        );
-        report.insert("ipc_limit".into(), Value::Object(m));
     }
 
     if parts.contains(&"step") {
-        let cpu0 = host::cpu_times();
-        let start = t0.elapsed();
-        // On core 0, where the lockstep run pins the plant server.
-        let slice = budget.slice_s;
-        let sc = std::thread::spawn(move || {
-            ipc::pin(Some(0));
-            step::step_cost("ftp72", slice, strategy)
-        })
-        .join()
-        .map_err(|_| anyhow::anyhow!("the step-cost thread panicked"))?
-        .context("step-cost part")?;
-        let mut m = Map::new();
-        m.insert("cycle".into(), json!("ftp72"));
-        m.insert("steps".into(), json!(sc.steps));
-        m.insert("strategy".into(), json!(strategy.as_str()));
-        m.insert(
-            "steps_per_s".into(),
-            json!(sc.steps as f64 / sc.elapsed.as_secs_f64().max(1e-9)),
-        );
-        for (key, h) in [
-            ("step", &sc.step),
-            ("plant", &sc.plant),
-            ("controller", &sc.controller),
-        ] {
-            let p = Percentiles::of(h);
-            m.insert(key.into(), serde_json::to_value(p)?);
-            flat(&mut m, key, &p);
-        }
-        m.insert(
-            "steal_pct".into(),
-            json!(host::steal_pct(cpu0, host::cpu_times())),
-        );
-        report.insert("step_cost".into(), Value::Object(m));
-        for (tag, label, h) in [
-            ("step", "in-process step (plant + controller)", sc.step),
-            ("plant", "plant step", sc.plant),
-            ("controller", "controller update", sc.controller),
-        ] {
-            kept.push(Kept {
-                part: "step_cost",
-                tag,
-                label: label.into(),
-                hist: h,
-                start,
-                duration: sc.elapsed,
-                plot: tag == "step",
-            });
+        let r = (|| -> Result<()> {
+            let cpu0 = host::cpu_times();
+            let start = t0.elapsed();
+            // On core 0, where the lockstep run pins the plant server.
+            let slice = budget.slice_s;
+            let sc = std::thread::spawn(move || {
+                ipc::pin(Some(0));
+                step::step_cost("ftp72", slice, strategy)
+            })
+            .join()
+            .map_err(|_| anyhow::anyhow!("the step-cost thread panicked"))?
+            .context("step-cost part")?;
+            let mut m = Map::new();
+            m.insert("cycle".into(), json!("ftp72"));
+            m.insert("steps".into(), json!(sc.steps));
+            m.insert("strategy".into(), json!(strategy.as_str()));
+            m.insert(
+                "steps_per_s".into(),
+                json!(sc.steps as f64 / sc.elapsed.as_secs_f64().max(1e-9)),
+            );
+            for (key, h) in [
+                ("step", &sc.step),
+                ("plant", &sc.plant),
+                ("controller", &sc.controller),
+            ] {
+                let p = Percentiles::of(h);
+                m.insert(key.into(), serde_json::to_value(p)?);
+                flat(&mut m, key, &p);
+            }
+            m.insert(
+                "steal_pct".into(),
+                json!(host::steal_pct(cpu0, host::cpu_times())),
+            );
+            report.insert("step_cost".into(), Value::Object(m));
+            for (tag, label, h) in [
+                ("step", "in-process step (plant + controller)", sc.step),
+                ("plant", "plant step", sc.plant),
+                ("controller", "controller update", sc.controller),
+            ] {
+                kept.push(Kept {
+                    part: "step_cost",
+                    tag,
+                    label: label.into(),
+                    hist: h,
+                    start,
+                    duration: sc.elapsed,
+                    plot: tag == "step",
+                });
+            }
+            Ok(())
+        })();
+        if let Err(e) = r {
+            failed.push("step_cost");
+            report.insert("step_cost".into(), json!({ "error": format!("{e:#}") }));
         }
     }
 
     if parts.contains(&"lockstep") {
-        let cpu0 = host::cpu_times();
-        let start = t0.elapsed();
-        let dir = out.join("lockstep");
-        let r = runs::hil_run(
-            &exe,
-            &runs::RunRequest {
-                pacing: "lockstep",
-                strategy: strategy.as_str(),
-                wait: wait.as_str(),
-                // Lockstep polls; never under SCHED_FIFO (RT throttling, starved peers).
-                rt_priority: None,
-                t0_s: None,
-                duration_s: budget.slice_s,
-                dir: &dir,
-            },
-        )
-        .context("lockstep part")?;
-        let steps = r.num("steps").unwrap_or(0.0);
-        let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
-        let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
-        let mut m = Map::new();
-        m.insert("run_dir".into(), json!(dir.display().to_string()));
-        m.insert("exit_code".into(), json!(r.exit_code));
-        m.insert(
-            "exit_reason".into(),
-            r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
-        );
-        m.insert("steps".into(), json!(steps as u64));
-        m.insert("wall_s".into(), json!(wall_s));
-        m.insert("steps_per_s".into(), json!(steps_per_s));
-        m.insert(
-            "wait".into(),
-            r.summary
-                .get("wait")
-                .cloned()
-                .unwrap_or(json!(wait.as_str())),
-        );
-        m.insert(
-            "trace_digest".into(),
-            r.summary
-                .get("trace_digest")
-                .cloned()
-                .unwrap_or(Value::Null),
-        );
-        // Per-step wall time against the sum of its parts measured above in this run.
-        let per_step_us = 1e6 / steps_per_s;
-        let rtt = report
-            .get("ipc_limit")
-            .and_then(|v| v.get("rtt_p50_us"))
-            .and_then(Value::as_f64);
-        let cost = report
-            .get("step_cost")
-            .and_then(|v| v.get("step_p50_us"))
-            .and_then(Value::as_f64);
-        m.insert("per_step_us".into(), json!(per_step_us));
-        match (rtt, cost) {
-            (Some(a), Some(b)) => {
-                m.insert("limit_per_step_us".into(), json!(a + b));
-                m.insert("ratio_to_limit".into(), json!(per_step_us / (a + b)));
+        let r = (|| -> Result<()> {
+            let cpu0 = host::cpu_times();
+            let start = t0.elapsed();
+            let dir = out.join("lockstep");
+            let r = runs::hil_run(
+                &exe,
+                &runs::RunRequest {
+                    pacing: "lockstep",
+                    strategy: strategy.as_str(),
+                    wait: wait.as_str(),
+                    // Lockstep polls; never under SCHED_FIFO (RT throttling, starved peers).
+                    rt_priority: None,
+                    t0_s: None,
+                    duration_s: budget.slice_s,
+                    dir: &dir,
+                },
+            )
+            .context("lockstep part")?;
+            let steps = r.num("steps").unwrap_or(0.0);
+            let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
+            let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
+            let mut m = Map::new();
+            m.insert("run_dir".into(), json!(dir.display().to_string()));
+            m.insert("exit_code".into(), json!(r.exit_code));
+            m.insert(
+                "exit_reason".into(),
+                r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
+            );
+            m.insert("steps".into(), json!(steps as u64));
+            m.insert("wall_s".into(), json!(wall_s));
+            m.insert("steps_per_s".into(), json!(steps_per_s));
+            m.insert(
+                "wait".into(),
+                r.summary
+                    .get("wait")
+                    .cloned()
+                    .unwrap_or(json!(wait.as_str())),
+            );
+            m.insert(
+                "trace_digest".into(),
+                r.summary
+                    .get("trace_digest")
+                    .cloned()
+                    .unwrap_or(Value::Null),
+            );
+            // Per-step wall time against the sum of its parts measured above in this run.
+            let per_step_us = 1e6 / steps_per_s;
+            let rtt = report
+                .get("ipc_limit")
+                .and_then(|v| v.get("rtt_p50_us"))
+                .and_then(Value::as_f64);
+            let cost = report
+                .get("step_cost")
+                .and_then(|v| v.get("step_p50_us"))
+                .and_then(Value::as_f64);
+            m.insert("per_step_us".into(), json!(per_step_us));
+            match (rtt, cost) {
+                (Some(a), Some(b)) => {
+                    m.insert("limit_per_step_us".into(), json!(a + b));
+                    m.insert("ratio_to_limit".into(), json!(per_step_us / (a + b)));
+                }
+                _ => {
+                    m.insert("limit_per_step_us".into(), Value::Null);
+                    m.insert("ratio_to_limit".into(), Value::Null);
+                }
             }
-            _ => {
-                m.insert("limit_per_step_us".into(), Value::Null);
-                m.insert("ratio_to_limit".into(), Value::Null);
+            for (tag, key) in [
+                ("turnaround", "turnaround"),
+                ("plant_step", "plant_step"),
+                ("command_delivery", "command_delivery"),
+            ] {
+                if let Some(h) = r.hist(tag) {
+                    let p = Percentiles::of(h);
+                    m.insert(key.into(), serde_json::to_value(p)?);
+                    flat(&mut m, key, &p);
+                }
             }
-        }
-        for (tag, key) in [
-            ("turnaround", "turnaround"),
-            ("plant_step", "plant_step"),
-            ("command_delivery", "command_delivery"),
-        ] {
-            if let Some(h) = r.hist(tag) {
-                let p = Percentiles::of(h);
-                m.insert(key.into(), serde_json::to_value(p)?);
-                flat(&mut m, key, &p);
+            // The same comparison on medians only: the loop's own per-step parts against the
+            // limit's, which separates the loop's overhead from the host's stalls in the mean.
+            let med = |k: &str| m.get(k).and_then(Value::as_f64);
+            m.insert(
+                "ratio_of_medians".into(),
+                match (
+                    med("turnaround_p50_us"),
+                    med("plant_step_p50_us"),
+                    rtt,
+                    cost,
+                ) {
+                    (Some(t), Some(p), Some(a), Some(b)) => json!((t + p) / (a + b)),
+                    _ => Value::Null,
+                },
+            );
+            m.insert(
+                "steal_pct".into(),
+                json!(host::steal_pct(cpu0, host::cpu_times())),
+            );
+            report.insert("lockstep".into(), Value::Object(m));
+            for (tag, h) in r.hists {
+                if let Some(tag) = [
+                    "turnaround",
+                    "plant_step",
+                    "command_delivery",
+                    "tick_lateness",
+                ]
+                .into_iter()
+                .find(|t| *t == tag)
+                {
+                    kept.push(Kept {
+                        part: "lockstep",
+                        tag,
+                        label: format!("lockstep {tag}"),
+                        plot: tag == "turnaround",
+                        hist: h,
+                        start,
+                        duration: r.elapsed,
+                    });
+                }
             }
-        }
-        // The same comparison on medians only: the loop's own per-step parts against the
-        // limit's, which separates the loop's overhead from the host's stalls in the mean.
-        let med = |k: &str| m.get(k).and_then(Value::as_f64);
-        m.insert(
-            "ratio_of_medians".into(),
-            match (
-                med("turnaround_p50_us"),
-                med("plant_step_p50_us"),
-                rtt,
-                cost,
-            ) {
-                (Some(t), Some(p), Some(a), Some(b)) => json!((t + p) / (a + b)),
-                _ => Value::Null,
-            },
-        );
-        m.insert(
-            "steal_pct".into(),
-            json!(host::steal_pct(cpu0, host::cpu_times())),
-        );
-        report.insert("lockstep".into(), Value::Object(m));
-        for (tag, h) in r.hists {
-            if let Some(tag) = [
-                "turnaround",
-                "plant_step",
-                "command_delivery",
-                "tick_lateness",
-            ]
-            .into_iter()
-            .find(|t| *t == tag)
-            {
-                kept.push(Kept {
-                    part: "lockstep",
-                    tag,
-                    label: format!("lockstep {tag}"),
-                    plot: tag == "turnaround",
-                    hist: h,
-                    start,
-                    duration: r.elapsed,
-                });
-            }
+            Ok(())
+        })();
+        if let Err(e) = r {
+            failed.push("lockstep");
+            report.insert("lockstep".into(), json!({ "error": format!("{e:#}") }));
         }
     }
 
     if parts.contains(&"realtime") {
-        let cpu0 = host::cpu_times();
-        let start = t0.elapsed();
-        let dir = out.join("realtime");
-        let r = runs::hil_run(
-            &exe,
-            &runs::RunRequest {
-                pacing: "realtime",
-                strategy: strategy.as_str(),
-                wait: "auto",
-                rt_priority,
-                t0_s: Some(REALTIME_T0_S),
-                duration_s: Some(budget.realtime_s),
-                dir: &dir,
-            },
-        )
-        .context("realtime part")?;
-        let steps = r.num("steps").unwrap_or(0.0);
-        let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
-        let (overruns, overruns_source) = r.overruns();
-        let mut m = Map::new();
-        m.insert("run_dir".into(), json!(dir.display().to_string()));
-        m.insert("exit_code".into(), json!(r.exit_code));
-        m.insert(
-            "exit_reason".into(),
-            r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
-        );
-        m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
-        m.insert("sched_fifo_priority".into(), json!(rt_priority));
-        m.insert("duration_s".into(), json!(budget.realtime_s));
-        m.insert("steps".into(), json!(steps as u64));
-        m.insert("wall_s".into(), json!(wall_s));
-        m.insert("loop_rate_hz".into(), json!(steps / wall_s));
-        m.insert(
-            "wait".into(),
-            r.summary.get("wait").cloned().unwrap_or(json!("auto")),
-        );
-        m.insert(
-            "late_commands".into(),
-            r.summary
-                .get("late_commands")
-                .cloned()
-                .unwrap_or(Value::Null),
-        );
-        m.insert(
-            "stale_commands".into(),
-            r.summary
-                .get("stale_commands")
-                .cloned()
-                .unwrap_or(Value::Null),
-        );
-        m.insert(
-            "failsafe_steps".into(),
-            r.summary
-                .get("failsafe_steps")
-                .cloned()
-                .unwrap_or(Value::Null),
-        );
-        m.insert("overruns".into(), json!(overruns));
-        m.insert("overruns_source".into(), json!(overruns_source));
-        m.insert("longest_overrun_run".into(), json!(r.longest_overrun_run()));
-        m.insert(
-            "trace_digest".into(),
-            r.summary
-                .get("trace_digest")
-                .cloned()
-                .unwrap_or(Value::Null),
-        );
-        for (tag, key) in [
-            ("tick_lateness", "tick_lateness"),
-            ("turnaround", "turnaround"),
-            ("plant_step", "plant_step"),
-            ("command_delivery", "command_delivery"),
-        ] {
-            if let Some(h) = r.hist(tag) {
-                let p = Percentiles::of(h);
-                m.insert(key.into(), serde_json::to_value(p)?);
-                flat(&mut m, key, &p);
+        let r = (|| -> Result<()> {
+            let cpu0 = host::cpu_times();
+            let start = t0.elapsed();
+            let dir = out.join("realtime");
+            let r = runs::hil_run(
+                &exe,
+                &runs::RunRequest {
+                    pacing: "realtime",
+                    strategy: strategy.as_str(),
+                    wait: "auto",
+                    rt_priority,
+                    t0_s: Some(REALTIME_T0_S),
+                    duration_s: Some(budget.realtime_s),
+                    dir: &dir,
+                },
+            )
+            .context("realtime part")?;
+            let steps = r.num("steps").unwrap_or(0.0);
+            let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
+            let (overruns, overruns_source) = r.overruns();
+            let mut m = Map::new();
+            m.insert("run_dir".into(), json!(dir.display().to_string()));
+            m.insert("exit_code".into(), json!(r.exit_code));
+            m.insert(
+                "exit_reason".into(),
+                r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
+            );
+            m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
+            m.insert("sched_fifo_priority".into(), json!(rt_priority));
+            m.insert("duration_s".into(), json!(budget.realtime_s));
+            m.insert("steps".into(), json!(steps as u64));
+            m.insert("wall_s".into(), json!(wall_s));
+            m.insert("loop_rate_hz".into(), json!(steps / wall_s));
+            m.insert(
+                "wait".into(),
+                r.summary.get("wait").cloned().unwrap_or(json!("auto")),
+            );
+            m.insert(
+                "late_commands".into(),
+                r.summary
+                    .get("late_commands")
+                    .cloned()
+                    .unwrap_or(Value::Null),
+            );
+            m.insert(
+                "stale_commands".into(),
+                r.summary
+                    .get("stale_commands")
+                    .cloned()
+                    .unwrap_or(Value::Null),
+            );
+            m.insert(
+                "failsafe_steps".into(),
+                r.summary
+                    .get("failsafe_steps")
+                    .cloned()
+                    .unwrap_or(Value::Null),
+            );
+            m.insert("overruns".into(), json!(overruns));
+            m.insert("overruns_source".into(), json!(overruns_source));
+            m.insert("longest_overrun_run".into(), json!(r.longest_overrun_run()));
+            m.insert(
+                "trace_digest".into(),
+                r.summary
+                    .get("trace_digest")
+                    .cloned()
+                    .unwrap_or(Value::Null),
+            );
+            for (tag, key) in [
+                ("tick_lateness", "tick_lateness"),
+                ("turnaround", "turnaround"),
+                ("plant_step", "plant_step"),
+                ("command_delivery", "command_delivery"),
+            ] {
+                if let Some(h) = r.hist(tag) {
+                    let p = Percentiles::of(h);
+                    m.insert(key.into(), serde_json::to_value(p)?);
+                    flat(&mut m, key, &p);
+                }
             }
-        }
-        m.insert(
-            "steal_pct".into(),
-            json!(host::steal_pct(cpu0, host::cpu_times())),
-        );
-        report.insert("realtime".into(), Value::Object(m));
-        for (tag, h) in r.hists {
-            if let Some(tag) = [
-                "turnaround",
-                "plant_step",
-                "command_delivery",
-                "tick_lateness",
-            ]
-            .into_iter()
-            .find(|t| *t == tag)
-            {
-                kept.push(Kept {
-                    part: "realtime",
-                    tag,
-                    label: format!("realtime {tag}"),
-                    plot: tag != "command_delivery",
-                    hist: h,
-                    start,
-                    duration: r.elapsed,
-                });
+            m.insert(
+                "steal_pct".into(),
+                json!(host::steal_pct(cpu0, host::cpu_times())),
+            );
+            report.insert("realtime".into(), Value::Object(m));
+            for (tag, h) in r.hists {
+                if let Some(tag) = [
+                    "turnaround",
+                    "plant_step",
+                    "command_delivery",
+                    "tick_lateness",
+                ]
+                .into_iter()
+                .find(|t| *t == tag)
+                {
+                    kept.push(Kept {
+                        part: "realtime",
+                        tag,
+                        label: format!("realtime {tag}"),
+                        plot: tag != "command_delivery",
+                        hist: h,
+                        start,
+                        duration: r.elapsed,
+                    });
+                }
             }
+            Ok(())
+        })();
+        if let Err(e) = r {
+            failed.push("realtime");
+            report.insert("realtime".into(), json!({ "error": format!("{e:#}") }));
         }
     }
 
+    report.insert("failed_parts".into(), json!(failed));
     report.insert("goals".into(), goals(&report));
     report.insert("wall_s".into(), json!(t0.elapsed().as_secs_f64()));
     report.insert("out_dir".into(), json!(out.display().to_string()));
@@ -645,7 +683,12 @@ pub fn main(args: Args) -> Result<ExitCode> {
         print!("{table}");
         println!("results in {}", out.display());
     }
-    Ok(ExitCode::SUCCESS)
+    if failed.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!("hil bench: part(s) failed: {}", failed.join(", "));
+        Ok(ExitCode::from(crate::exit::FAULT))
+    }
 }
 
 /// Adds `<prefix>_p50_us` .. `<prefix>_max_us` flat keys beside the nested object.
