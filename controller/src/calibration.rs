@@ -101,7 +101,7 @@ pub enum CalibrationError {
         why: String,
     },
     /// Two keys that must be ordered are not.
-    #[error("{file}: keys `{key_low}` = {low} and `{key_high}` = {high}: allowed only {key_low} < {key_high}")]
+    #[error("{file}: keys `{key_low}` = {low} and `{key_high}` = {high}: allowed only finite values with {key_low} < {key_high}")]
     Order {
         /// File path or origin.
         file: String,
@@ -283,7 +283,7 @@ fn check_order(
     key_high: &str,
     high: f64,
 ) -> Result<(), CalibrationError> {
-    if low < high {
+    if low.is_finite() && high.is_finite() && low < high {
         Ok(())
     } else {
         Err(CalibrationError::Order {
