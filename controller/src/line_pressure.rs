@@ -180,11 +180,16 @@ impl LinePressureCalibration {
                 "finite and > 0".into(),
             ));
         }
-        if !(self.p_max_bar.is_finite() && self.p_max_bar > self.p_init_bar) {
+        // The lookups answer in Pa: the bound must stay finite after the unit change.
+        if !((self.p_max_bar * PA_PER_BAR).is_finite() && self.p_max_bar > self.p_init_bar) {
             return Err(invalid(
                 "p_max_bar".into(),
                 self.p_max_bar.to_string(),
-                format!("finite and > p_init_bar = {}", self.p_init_bar),
+                format!(
+                    "finite in Pa (at most {:e} bar) and > p_init_bar = {}",
+                    f64::MAX / PA_PER_BAR,
+                    self.p_init_bar
+                ),
             ));
         }
         if !(self.hysteresis_bar.is_finite() && self.hysteresis_bar >= 0.0) {
