@@ -1,0 +1,359 @@
+//! Bad input on the command line: `hil run` with a broken plant.toml, a broken controller.toml
+//! or a bad cycle CSV, and `hil map` with a broken gear_train.toml, each exit with code 2 and a
+//! message naming the file, the key or row, the value and what is allowed. In process where it
+//! is faster, over shared memory (two processes) for the plant and the calibration.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const HIL: &str = env!("CARGO_BIN_EXE_hil");
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tools/ sits in the workspace")
+        .to_path_buf()
+}
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hil-bad-input-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A copy of plant/config and plant/data under `root` (plant.toml finds its maps in ../data).
+fn plant_config_copy(root: &Path) -> PathBuf {
+    let src = workspace().join("plant");
+    for sub in ["config", "data"] {
+        std::fs::create_dir_all(root.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let e = e.unwrap();
+            if e.path().is_file() {
+                std::fs::copy(e.path(), root.join(sub).join(e.file_name())).unwrap();
+            }
+        }
+    }
+    root.join("config")
+}
+
+fn calibration_copy(root: &Path) -> PathBuf {
+    let dir = root.join("cal");
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(workspace().join("controller/calibration")).unwrap() {
+        let e = e.unwrap();
+        if e.path().extension().is_some_and(|x| x == "toml") {
+            std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+        }
+    }
+    dir
+}
+
+/// Replaces the first line starting with `key =` by `key = value`.
+fn set_key(path: &Path, key: &str, value: &str) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let prefix = format!("{key} =");
+    let mut done = false;
+    let out: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if !done && l.trim_start().starts_with(&prefix) {
+                done = true;
+                format!("{key} = {value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(done, "{key} not in {}", path.display());
+    std::fs::write(path, out.join("\n") + "\n").unwrap();
+}
+
+fn hil(args: &[&str], root: &Path) -> Output {
+    Command::new(HIL)
+        .args(args)
+        .current_dir(root)
+        .output()
+        .expect("hil runs")
+}
+
+/// Exit code 2 and every piece in the error output.
+fn assert_bad_input(out: &Output, pieces: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "exit status {:?}; stderr:\n{err}",
+        out.status
+    );
+    for p in pieces {
+        assert!(err.contains(p), "stderr lacks `{p}`:\n{err}");
+    }
+    assert!(!err.contains("panicked"), "a process panicked:\n{err}");
+}
+
+fn run_args<'a>(transport: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "run",
+        "--transport",
+        transport,
+        "--duration",
+        "1",
+        "--out",
+        out,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn run_with_a_negative_mass_in_plant_toml_exits_2_naming_file_key_value_and_range() {
+    let root = scratch("plant-mass");
+    let cfg = plant_config_copy(&root);
+    set_key(&cfg.join("plant.toml"), "mass_kg", "-5.0");
+    let file = cfg.join("plant.toml").display().to_string();
+    for transport in ["in-process", "shm"] {
+        let out = hil(
+            &run_args(transport, "out", &["--plant-config", cfg.to_str().unwrap()]),
+            &root,
+        );
+        assert_bad_input(
+            &out,
+            &[
+                &file,
+                "vehicle.mass_kg",
+                "-5",
+                "allowed: a finite number > 0",
+            ],
+        );
+    }
+}
+
+#[test]
+fn run_with_a_string_for_a_number_in_plant_toml_exits_2_naming_the_line_and_type() {
+    let root = scratch("plant-type");
+    let cfg = plant_config_copy(&root);
+    set_key(&cfg.join("plant.toml"), "mass_kg", "\"heavy\"");
+    let file = cfg.join("plant.toml").display().to_string();
+    let out = hil(
+        &run_args(
+            "in-process",
+            "out",
+            &["--plant-config", cfg.to_str().unwrap()],
+        ),
+        &root,
+    );
+    assert_bad_input(
+        &out,
+        &[&file, "line ", "mass_kg", "\"heavy\"", "expected f64"],
+    );
+}
+
+#[test]
+fn run_with_nan_in_hydraulics_toml_exits_2_naming_file_and_key() {
+    let root = scratch("hyd-nan");
+    let cfg = plant_config_copy(&root);
+    set_key(&cfg.join("hydraulics.toml"), "p_max_bar", "nan");
+    let file = cfg.join("hydraulics.toml").display().to_string();
+    let out = hil(
+        &run_args(
+            "in-process",
+            "out",
+            &["--plant-config", cfg.to_str().unwrap()],
+        ),
+        &root,
+    );
+    assert_bad_input(&out, &[&file, "regulator.p_max_bar", "NaN", "allowed"]);
+}
+
+#[test]
+fn run_with_a_wrong_type_in_controller_toml_exits_2_over_shm_and_in_process() {
+    let root = scratch("cal-type");
+    let cal = calibration_copy(&root);
+    set_key(
+        &cal.join("controller.toml"),
+        "regen_full_speed_kmh",
+        "\"fast\"",
+    );
+    let file = cal.join("controller.toml").display().to_string();
+    for transport in ["in-process", "shm"] {
+        let out = hil(
+            &run_args(transport, "out", &["--calibration", cal.to_str().unwrap()]),
+            &root,
+        );
+        assert_bad_input(
+            &out,
+            &[
+                &file,
+                "line ",
+                "regen_full_speed_kmh",
+                "\"fast\"",
+                "expected f64",
+            ],
+        );
+    }
+}
+
+#[test]
+fn run_with_an_infinite_bound_in_controller_toml_exits_2_naming_both_keys() {
+    let root = scratch("cal-inf");
+    let cal = calibration_copy(&root);
+    set_key(&cal.join("controller.toml"), "regen_full_speed_kmh", "inf");
+    let file = cal.join("controller.toml").display().to_string();
+    let out = hil(
+        &run_args(
+            "in-process",
+            "out",
+            &["--calibration", cal.to_str().unwrap()],
+        ),
+        &root,
+    );
+    assert_bad_input(
+        &out,
+        &[
+            &file,
+            "hpcu.regen_full_speed_kmh",
+            "inf",
+            "allowed only finite values with hpcu.regen_zero_speed_kmh < hpcu.regen_full_speed_kmh",
+        ],
+    );
+}
+
+#[test]
+fn run_with_a_huge_line_pressure_bound_exits_2_naming_the_calibration_key() {
+    let root = scratch("cal-lp");
+    let cal = calibration_copy(&root);
+    set_key(&cal.join("line_pressure.toml"), "p_max_bar", "1e308");
+    let file = cal.join("line_pressure.toml").display().to_string();
+    let out = hil(
+        &run_args(
+            "in-process",
+            "out",
+            &["--calibration", cal.to_str().unwrap()],
+        ),
+        &root,
+    );
+    assert_bad_input(&out, &[&file, "p_max_bar", "allowed finite in Pa"]);
+}
+
+#[test]
+fn run_with_bad_cycle_csv_files_exits_2_naming_file_row_column_value_and_rule() {
+    let root = scratch("cycle");
+    let cases: [(&str, &str, &[&str]); 5] = [
+        (
+            "missing_column.csv",
+            "time_s,speed\n0,0\n1,2\n",
+            &[
+                "row 1 (header) has no column `speed_kmh`",
+                "required columns: time_s, speed_kmh",
+            ],
+        ),
+        (
+            "time_back.csv",
+            "time_s,speed_kmh\n0,0\n2,2\n1,3\n",
+            &[
+                "row 4, column `time_s`: 1 does not exceed the previous time 2",
+                "allowed: strictly increasing time",
+            ],
+        ),
+        (
+            "negative_speed.csv",
+            "time_s,speed_kmh\n0,0\n1,-2\n2,3\n",
+            &[
+                "row 3, column `speed_kmh`: -2",
+                "allowed: finite and >= 0 km/h",
+            ],
+        ),
+        (
+            "nan_speed.csv",
+            "time_s,speed_kmh\n0,0\n1,NaN\n2,3\n",
+            &[
+                "row 3, column `speed_kmh`: NaN",
+                "allowed: finite and >= 0 km/h",
+            ],
+        ),
+        (
+            "text_time.csv",
+            "time_s,speed_kmh\n0,0\nsoon,2\n",
+            &["row 3, column `time_s`: `soon` is not a number"],
+        ),
+    ];
+    for (name, text, pieces) in cases {
+        let path = root.join(name);
+        std::fs::write(&path, text).unwrap();
+        let file = path.display().to_string();
+        let out = hil(
+            &[
+                "run",
+                "--transport",
+                "in-process",
+                "--cycle",
+                &file,
+                "--out",
+                "out",
+            ],
+            &root,
+        );
+        let mut all = vec![file.as_str()];
+        all.extend_from_slice(pieces);
+        assert_bad_input(&out, &all);
+    }
+    // Over shared memory the plant process reads the cycle and reports the same.
+    let file = root.join("nan_speed.csv").display().to_string();
+    let out = hil(&["run", "--cycle", &file, "--out", "out-shm"], &root);
+    assert_bad_input(&out, &[&file, "row 3, column `speed_kmh`: NaN"]);
+}
+
+#[test]
+fn map_with_bad_gear_train_files_exits_2_naming_file_key_value_and_rule() {
+    let root = scratch("map");
+    let base = workspace().join("plant/config/gear_train.toml");
+    let cases: [(&str, &str, &str, &[&str]); 4] = [
+        (
+            "ring.toml",
+            "ring_teeth",
+            "20",
+            &["planetary[0].ring_teeth", "= 20", "more teeth than its sun"],
+        ),
+        (
+            "sun.toml",
+            "sun_teeth",
+            "-32",
+            &["planetary[0].sun_teeth", "= -32", "positive integer"],
+        ),
+        (
+            "radius.toml",
+            "inner_radius_mm",
+            "nan",
+            &[
+                "element[0] (UD).inner_radius_mm",
+                "NaN",
+                "must be finite and > 0",
+            ],
+        ),
+        (
+            "type.toml",
+            "inner_radius_mm",
+            "\"wide\"",
+            &["line ", "inner_radius_mm", "\"wide\""],
+        ),
+    ];
+    for (name, key, value, pieces) in cases {
+        let path = root.join(name);
+        std::fs::copy(&base, &path).unwrap();
+        set_key(&path, key, value);
+        let file = path.display().to_string();
+        let lp = root.join(format!("{name}.line_pressure.toml"));
+        let out = hil(
+            &["map", "--gear-train", &file, "--out", lp.to_str().unwrap()],
+            &root,
+        );
+        let mut all = vec![file.as_str()];
+        all.extend_from_slice(pieces);
+        assert_bad_input(&out, &all);
+        assert!(
+            !lp.exists(),
+            "{name}: a calibration was written from a bad gear train"
+        );
+    }
+}
