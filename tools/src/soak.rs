@@ -103,6 +103,9 @@ pub struct MemoryFigures {
     pub peak_kb: Option<i64>,
     /// last - warm, kB.
     pub growth_kb: Option<i64>,
+    /// Growth over the second half of the run: last - first sample at or after half the
+    /// duration, kB (tells a plateau reached late in the warm-up from a steady leak).
+    pub second_half_growth_kb: Option<i64>,
 }
 
 /// soak.json.
@@ -263,6 +266,7 @@ fn child_pid(name: &str) -> Option<u32> {
 fn figures(
     samples: &[RssSample],
     warmup_s: f64,
+    half_s: f64,
     pick: fn(&RssSample) -> Option<i64>,
 ) -> MemoryFigures {
     let warm = samples.iter().filter(|s| s.t_s >= warmup_s).find_map(pick);
@@ -273,6 +277,12 @@ fn figures(
         last_kb: last,
         peak_kb: peak,
         growth_kb: warm.zip(last).map(|(w, l)| l - w),
+        second_half_growth_kb: samples
+            .iter()
+            .filter(|s| s.t_s >= half_s)
+            .find_map(pick)
+            .zip(last)
+            .map(|(h, l)| l - h),
     }
 }
 
@@ -371,8 +381,10 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
     };
     let wall_s = t_start.elapsed().as_secs_f64();
     let warmup_s = args.warmup_s.min(args.duration_s / 2.0);
-    let plant_mem = figures(&samples, warmup_s, |s| s.plant_kb);
-    let ctrl_mem = figures(&samples, warmup_s, |s| s.controller_kb);
+    let plant_mem = figures(&samples, warmup_s, args.duration_s / 2.0, |s| s.plant_kb);
+    let ctrl_mem = figures(&samples, warmup_s, args.duration_s / 2.0, |s| {
+        s.controller_kb
+    });
 
     let mut failures = Vec::new();
     let summary = match &shm.summary {
@@ -467,12 +479,14 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         );
         for (name, m) in [("hil-plant", &r.plant), ("hil-controller", &r.controller)] {
             println!(
-                "  {name}: RSS after {:.0} s warm-up {} kB, last {} kB, peak {} kB, growth {} kB",
+                "  {name}: RSS after {:.0} s warm-up {} kB, last {} kB, peak {} kB, growth {} kB \
+                 (second half {} kB)",
                 r.warmup_s,
                 kb(m.warm_kb),
                 kb(m.last_kb),
                 kb(m.peak_kb),
-                kb(m.growth_kb)
+                kb(m.growth_kb),
+                kb(m.second_half_growth_kb)
             );
         }
         println!(
