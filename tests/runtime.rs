@@ -125,27 +125,41 @@ fn two_lockstep_runs_give_the_same_digest() {
     assert_eq!(digests[0], digests[1]);
 }
 
+/// Per-second digests of a run directory, in order.
+fn second_digests(dir: &std::path::Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("digests.csv")).expect("digests.csv");
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).expect("digest column").to_string())
+        .collect()
+}
+
 #[test]
-fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
+fn a_realtime_run_equals_lockstep_up_to_its_first_late_command() {
     let _g = serial();
     let dir = scratch("rt");
     let lock = hil_run(&[
         "--duration",
-        "2",
+        "3",
         "--run-id",
         &run_id("rtlock"),
         "--out",
         dir.join("lock").to_str().unwrap(),
     ]);
     assert_eq!(lock.code(), Some(0), "{}", lock.stderr());
-    // A shared VM can steal the vCPU for milliseconds; up to five attempts for a clean run.
+    let lock_seconds = second_digests(&dir.join("lock"));
+    // A shared VM can steal the vCPU for milliseconds, so a real-time run may hold a late
+    // command; the run must equal lockstep bit for bit up to the first one, and entirely when
+    // there is none. Up to five attempts to see a clean run or at least one clean second.
+    let mut compared_seconds = 0;
     let mut lates = Vec::new();
     for attempt in 0..5 {
+        let out = dir.join(format!("rt{attempt}"));
         let rt = hil_run(&[
             // SCHED_FIFO when permitted (the run says so when not): a loaded 2-vCPU host
             // otherwise delays event wake-ups past the budget.
             "--duration",
-            "2",
+            "3",
             "--pacing",
             "realtime",
             "--rt-priority",
@@ -153,20 +167,35 @@ fn a_realtime_run_without_late_commands_has_the_lockstep_digest() {
             "--run-id",
             &run_id(&format!("rt{attempt}")),
             "--out",
-            dir.join(format!("rt{attempt}")).to_str().unwrap(),
+            out.to_str().unwrap(),
         ]);
         assert_eq!(rt.code(), Some(0), "{}", rt.stderr());
         let sm = rt.summary();
         assert_eq!(s(sm, "pacing"), "realtime");
-        // Real time means real time: 2000 steps take 2 s.
-        assert!(f(sm, "wall_s") >= 1.99, "wall {}", f(sm, "wall_s"));
+        // Real time means real time: 3000 steps take 3 s.
+        assert!(f(sm, "wall_s") >= 2.99, "wall {}", f(sm, "wall_s"));
         if u(sm, "late_commands") == 0 {
             assert_eq!(s(sm, "trace_digest"), s(lock.summary(), "trace_digest"));
             return;
         }
+        let first_late = u(sm, "first_late_step");
+        let clean = (first_late / 1000) as usize;
+        let rt_seconds = second_digests(&out);
+        assert_eq!(
+            rt_seconds[..clean],
+            lock_seconds[..clean],
+            "seconds before the first late command (step {first_late}) differ from lockstep"
+        );
+        compared_seconds += clean;
         lates.push(u(sm, "late_commands"));
+        if compared_seconds >= 2 {
+            return;
+        }
     }
-    panic!("every real-time attempt had late commands: {lates:?}");
+    assert!(
+        compared_seconds > 0,
+        "every real-time attempt had a late command in its first second: {lates:?}"
+    );
 }
 
 #[test]

@@ -292,6 +292,9 @@ pub struct RunSummary {
     pub steps: u64,
     /// Steps whose command was not there by the step's budget (held).
     pub late_commands: u64,
+    /// Step of the first late command, if any: the run equals a lockstep run up to it.
+    #[serde(default)]
+    pub first_late_step: Option<u64>,
     /// Steps run on the fail-safe command.
     pub failsafe_steps: u64,
     /// Wall time of the stepping loop, s.
@@ -351,6 +354,7 @@ pub struct RunSummary {
 struct Counters {
     accepted: u64,
     late: u64,
+    first_late_step: Option<u64>,
     rejected: Rejections,
     failsafe_steps: u64,
     consecutive_missing: u64,
@@ -503,6 +507,7 @@ impl PlantRunner {
             None => {
                 if !self.in_failsafe {
                     self.counters.late += 1;
+                    self.counters.first_late_step.get_or_insert(k);
                     self.fault_flags |= PlantState::FAULT_LATE_COMMAND;
                 }
                 false
@@ -634,6 +639,7 @@ impl PlantRunner {
             mode_changes: t.mode_changes,
             steps,
             late_commands: self.counters.late,
+            first_late_step: self.counters.first_late_step,
             failsafe_steps: self.counters.failsafe_steps,
             wall_s: info.wall_s,
             trace_digest: self.trace_digest(),
