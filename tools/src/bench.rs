@@ -44,7 +44,8 @@ use shm_transport::WaitStrategy;
 
 use crate::BadInput;
 use hist::{Percentiles, Tagged};
-use report::{goals, render_table, utc_stamp};
+pub use report::utc_stamp;
+use report::{goals, render_table};
 
 /// Options of `hil bench`.
 #[derive(clap::Args, Debug)]

@@ -14,7 +14,7 @@ use clap::Parser;
 use controller::{Calibration, Controller};
 use shm_schema::{ServiceNames, Strategy, SCHEMA_VERSION};
 use shm_transport::clock::now_ns;
-use shm_transport::rt::{self, RtOutcome};
+use shm_transport::rt;
 use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
 use shm_transport::{ControllerLink, Received, WaitStrategy};
 
@@ -118,27 +118,13 @@ fn run(args: &Args) -> Result<u8, Failure> {
     .map_err(bad)?;
     let mut ctrl = Controller::try_new(cal, strategy).map_err(bad)?;
 
-    if let Some(core) = args.pin_core {
-        match rt::pin_to_core(core) {
-            Ok(id) => eprintln!("hil-controller: pinned to core {id}"),
-            Err(e) => return Err(bad(anyhow::anyhow!("--pin-core: {e}"))),
-        }
-    }
-    if args.mlock {
-        if let RtOutcome::Refused(m) = rt::try_mlockall() {
-            eprintln!("hil-controller: {m}");
-        }
-    }
-    let mut fifo = false;
-    if let Some(p) = args.rt_priority {
-        if !(1..=99).contains(&p) {
-            return Err(bad(anyhow::anyhow!("--rt-priority {p}: allowed 1 to 99")));
-        }
-        match rt::try_sched_fifo(p) {
-            RtOutcome::Granted => fifo = true,
-            RtOutcome::Refused(m) => eprintln!("hil-controller: {m}"),
-        }
-    }
+    let fifo = rt::apply_process_setup(
+        "hil-controller",
+        args.pin_core,
+        args.mlock,
+        args.rt_priority,
+    )
+    .map_err(|e| bad(anyhow::anyhow!(e)))?;
     let mut wait = match args.wait.as_str() {
         "auto" => shm_transport::choose_wait(
             args.realtime,

@@ -17,7 +17,7 @@ use plant::output::{self, LatencyHistogram, TraceWriter};
 use plant::runner::{PlantRunner, RunInfo, RunnerInputs, RunnerSetup, SocCorrection};
 use shm_schema::{ServiceNames, STEP_NS};
 use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_then_spin_until_ns};
-use shm_transport::rt::{self, RtOutcome};
+use shm_transport::rt;
 use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
 use shm_transport::{PlantLink, Received, WaitStrategy};
 
@@ -216,27 +216,8 @@ fn run(args: Args) -> Result<ExitCode, Failure> {
     let mut writer =
         TraceWriter::start(&args.out.join("trace.csv"), args.trace_decimation).map_err(fault)?;
 
-    if let Some(core) = args.pin_core {
-        match rt::pin_to_core(core) {
-            Ok(id) => eprintln!("hil-plant: pinned to core {id}"),
-            Err(e) => return Err(bad(anyhow::anyhow!("--pin-core: {e}"))),
-        }
-    }
-    if args.mlock {
-        if let RtOutcome::Refused(m) = rt::try_mlockall() {
-            eprintln!("hil-plant: {m}");
-        }
-    }
-    let mut fifo = false;
-    if let Some(p) = args.rt_priority {
-        if !(1..=99).contains(&p) {
-            return Err(bad(anyhow::anyhow!("--rt-priority {p}: allowed 1 to 99")));
-        }
-        match rt::try_sched_fifo(p) {
-            RtOutcome::Granted => fifo = true,
-            RtOutcome::Refused(m) => eprintln!("hil-plant: {m}"),
-        }
-    }
+    let fifo = rt::apply_process_setup("hil-plant", args.pin_core, args.mlock, args.rt_priority)
+        .map_err(|e| bad(anyhow::anyhow!(e)))?;
     let wait = choose_wait(&args, realtime, fifo)?;
     info.wait = wait.as_str().into();
     if realtime && !set_timer_slack_ns(1) {

@@ -70,3 +70,37 @@ pub fn try_mlockall() -> RtOutcome {
         ))
     }
 }
+
+/// Real-time set-up of one process from its flags: pin to `pin_core`, lock memory when `mlock`,
+/// request SCHED_FIFO at `rt_priority`. What the host refuses is reported on stderr under
+/// `who` and the process goes on without it; a flag out of range is an error (bad input).
+/// Returns whether SCHED_FIFO was granted.
+pub fn apply_process_setup(
+    who: &str,
+    pin_core: Option<usize>,
+    mlock: bool,
+    rt_priority: Option<i32>,
+) -> Result<bool, String> {
+    if let Some(core) = pin_core {
+        let id = pin_to_core(core).map_err(|e| format!("--pin-core: {e}"))?;
+        eprintln!("{who}: pinned to core {id}");
+    }
+    if mlock {
+        if let RtOutcome::Refused(m) = try_mlockall() {
+            eprintln!("{who}: {m}");
+        }
+    }
+    let Some(p) = rt_priority else {
+        return Ok(false);
+    };
+    if !(1..=99).contains(&p) {
+        return Err(format!("--rt-priority {p}: allowed 1 to 99"));
+    }
+    match try_sched_fifo(p) {
+        RtOutcome::Granted => Ok(true),
+        RtOutcome::Refused(m) => {
+            eprintln!("{who}: {m}");
+            Ok(false)
+        }
+    }
+}
