@@ -8,7 +8,10 @@
 //!
 //! - memory growth ΔRSS = RSS_last - RSS_warm (kB), RSS_warm being the first sample taken after
 //!   `--warmup-s` (allocations made at start-up and while the page cache of the trace settles
-//!   are not growth);
+//!   are not growth). The plant's trace writer holds a 1 MiB buffer whose pages are first
+//!   touched as it fills: at decimation 10 (about 16.5 kB of CSV per second) that takes about
+//!   60 s, so with the default 30 s warm-up up to 1 MiB of the growth is that buffer; the
+//!   second-half growth separates such a plateau from a steady leak;
 //! - trace rows: rows expected = ceil(steps / decimation), rows written (reported by the plant and
 //!   counted in trace.csv), rows dropped by the writer; nothing is lost when all three agree and
 //!   the plant dropped none;
