@@ -146,6 +146,11 @@ impl BenchConfig {
         Ok(c)
     }
 
+    /// The built-in plant/config/bench_test.toml.
+    pub fn builtin() -> Result<Self> {
+        Self::from_toml_str(BUILTIN_BENCH_TOML, BUILTIN_BENCH_ORIGIN)
+    }
+
     /// Profile duration after settling, s.
     pub fn profile_s(&self) -> f64 {
         self.profile.step_s * self.profile.torque_steps_nm.len() as f64
@@ -440,7 +445,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
             })?;
             BenchConfig::from_toml_str(&text, &p.display().to_string())?
         }
-        None => BenchConfig::from_toml_str(BUILTIN_BENCH_TOML, BUILTIN_BENCH_ORIGIN)?,
+        None => BenchConfig::builtin()?,
     };
     let cfg = PlantConfig::builtin().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let cal = Calibration::builtin().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;

@@ -295,6 +295,7 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
         paper,
     };
     write_figures(out, &traces[0], &traces[1], args.t0.unwrap_or(0.0))?;
+    write_map_and_bench_figures(args, out)?;
     std::fs::write(
         out.join("compare.json"),
         serde_json::to_string_pretty(&c)? + "\n",
@@ -368,6 +369,31 @@ fn write_figures(out: &Path, ex: &Trace, op: &Trace, t0_s: f64) -> Result<()> {
             },
         ],
     )?;
+    Ok(())
+}
+
+/// Figure 10 (the map the TCU runs) and Figures 12 and 13 (the bench in 3rd and 1st gear, EV),
+/// from the same configuration and calibration as the runs.
+fn write_map_and_bench_figures(args: &Args, out: &Path) -> Result<()> {
+    let cfg = match &args.plant_config {
+        Some(p) => plant::config::PlantConfig::load(p),
+        None => plant::config::PlantConfig::builtin(),
+    }
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let cal = match &args.calibration {
+        Some(d) => controller::Calibration::load(d),
+        None => controller::Calibration::builtin(),
+    }
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    crate::map::write_svg(&out.join("fig10_line_pressure_map.svg"), &cal.line_pressure)?;
+    let bench = crate::bench_test::BenchConfig::builtin()?;
+    for (gear, name) in [
+        (3, "fig12_bench_gear3_ev.svg"),
+        (1, "fig13_bench_gear1_ev.svg"),
+    ] {
+        let r = crate::bench_test::bench_test(&cfg, &cal, &bench, gear, false)?;
+        crate::bench_test::write_figure(&out.join(name), &r)?;
+    }
     Ok(())
 }
 

@@ -45,6 +45,9 @@ fn compare_over_shared_memory_reports_the_documented_keys_and_figures() {
     for f in [
         "compare.json",
         "compare.md",
+        "fig10_line_pressure_map.svg",
+        "fig12_bench_gear3_ev.svg",
+        "fig13_bench_gear1_ev.svg",
         "fig15_region_q.svg",
         "fig16_cumulative_fuel.svg",
     ] {
