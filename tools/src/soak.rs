@@ -31,7 +31,7 @@ use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
 use shm_transport::signal::install_termination_handler;
 
-use crate::run::{self, RunSpec};
+use crate::run;
 use crate::BadInput;
 
 /// km/h per m/s (unit conversion of the cycle's speed column).
@@ -64,6 +64,9 @@ pub struct Args {
     /// spin, yield, event or auto.
     #[arg(long, default_value = "auto")]
     pub wait: String,
+    /// No good command within this many ms sends the plant fail-safe (which fails the soak).
+    #[arg(long, default_value_t = 100)]
+    pub watchdog_ms: u64,
     /// Pin the plant and the controller.
     #[arg(long)]
     pub pin: bool,
@@ -329,7 +332,6 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         args.cycle.clone()
     };
 
-    let spec = RunSpec::new(&cycle_run, strategy);
     let run_args = run::Args {
         transport: "shm".into(),
         cycle: cycle_run.clone(),
@@ -343,7 +345,7 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         run_id: Some(run_id.clone()),
         wait: args.wait.clone(),
         pin: args.pin,
-        watchdog_ms: spec.watchdog_ms,
+        watchdog_ms: args.watchdog_ms,
         rt_priority: args.rt_priority,
         mlock: args.mlock,
         plant_config: None,

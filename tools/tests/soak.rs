@@ -50,6 +50,10 @@ fn five_second_soak_keeps_every_trace_row_and_samples_both_processes() {
             "0.5",
             "--trace-decimation",
             "1",
+            // A smoke test of the soak's bookkeeping, not of the host: a vCPU stall of a few
+            // hundred ms must not turn it into a fail-safe run.
+            "--watchdog-ms",
+            "2000",
         ],
         &out,
     );
