@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use controller::line_pressure::LinePressureCalibration;
 use controller::{Calibration, Controller, ControllerCalibration, OolCalibration};
-use fuzz_support::{apply, check_answer, each_float_replaced, mutation};
+use fuzz_support::{apply, cases, check_answer, every_float_key_rejects_nonfinite, mutation};
 use proptest::prelude::*;
 use shm_schema::{PlantState, Strategy};
 
@@ -24,14 +24,6 @@ const FILES: [(&str, &str); 3] = [
     ("line_pressure.toml", LINE_PRESSURE_TOML),
     ("engine_ool.toml", OOL_TOML),
 ];
-
-fn cases(n: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases: n,
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
 
 proptest! {
     #![proptest_config(cases(3000))]
@@ -109,37 +101,6 @@ proptest! {
         }
         std::fs::remove_dir_all(&d).unwrap();
     }
-}
-
-fn every_float_key_rejects_nonfinite<T, E: std::fmt::Display>(
-    base: &str,
-    origin: &str,
-    load: impl Fn(&str, &str) -> Result<T, E>,
-) {
-    let mut accepted = Vec::new();
-    let mut checked = 0;
-    for lit in ["nan", "inf", "-inf"] {
-        for (line, text) in each_float_replaced(base, lit) {
-            checked += 1;
-            let key = line.split('=').next().unwrap().trim().to_string();
-            match load(&text, origin) {
-                Ok(_) => accepted.push(format!("{key} = {lit}")),
-                Err(e) => {
-                    let msg = e.to_string();
-                    assert!(msg.contains(origin), "{key} = {lit}: {msg}");
-                    assert!(
-                        msg.contains(&key),
-                        "{key} = {lit}: message lacks the key: {msg}"
-                    );
-                }
-            }
-        }
-    }
-    assert!(checked > 0, "{origin}: no float keys found");
-    assert!(
-        accepted.is_empty(),
-        "{origin} accepted non-finite values: {accepted:?}"
-    );
 }
 
 #[test]

@@ -8,7 +8,7 @@ mod fuzz_support;
 
 use std::path::{Path, PathBuf};
 
-use fuzz_support::{apply, check_answer, each_float_replaced, mutation};
+use fuzz_support::{apply, cases, check_answer, every_float_key_rejects_nonfinite, mutation};
 use plant::config::{Curve, Grid, PlantParams};
 use plant::hydraulics::HydraulicsParams;
 use plant::runner::RunnerConfig;
@@ -23,14 +23,6 @@ const RUNNER_TOML: &str = include_str!("../config/runner.toml");
 const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
 const BSFC_CSV: &str = include_str!("../data/engine_saturn19_bsfc_gpkwh.csv");
 const MAX_TORQUE_CSV: &str = include_str!("../data/engine_saturn19_maxtorque.csv");
-
-fn cases(n: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases: n,
-        failure_persistence: None,
-        ..ProptestConfig::default()
-    }
-}
 
 proptest! {
     #![proptest_config(cases(3000))]
@@ -138,37 +130,6 @@ proptest! {
 
 /// Every float-valued key of a TOML file: NaN, inf and -inf in its place are rejected, and the
 /// message names the file and the key.
-fn every_float_key_rejects_nonfinite<T, E: std::fmt::Display>(
-    base: &str,
-    origin: &str,
-    load: impl Fn(&str, &str) -> Result<T, E>,
-) {
-    let mut accepted = Vec::new();
-    let mut checked = 0;
-    for lit in ["nan", "inf", "-inf"] {
-        for (line, text) in each_float_replaced(base, lit) {
-            checked += 1;
-            let key = line.split('=').next().unwrap().trim().to_string();
-            match load(&text, origin) {
-                Ok(_) => accepted.push(format!("{key} = {lit}")),
-                Err(e) => {
-                    let msg = e.to_string();
-                    assert!(msg.contains(origin), "{key} = {lit}: {msg}");
-                    assert!(
-                        msg.contains(&key),
-                        "{key} = {lit}: message lacks the key: {msg}"
-                    );
-                }
-            }
-        }
-    }
-    assert!(checked > 0, "{origin}: no float keys found");
-    assert!(
-        accepted.is_empty(),
-        "{origin} accepted non-finite values: {accepted:?}"
-    );
-}
-
 #[test]
 fn plant_toml_rejects_nonfinite_in_every_float_key() {
     every_float_key_rejects_nonfinite(PLANT_TOML, "fuzz/plant.toml", PlantParams::from_toml_str);

@@ -6,7 +6,7 @@
 #[path = "../../plant/tests/fuzz_support/mod.rs"]
 mod fuzz_support;
 
-use fuzz_support::{apply, check_answer, each_float_replaced, mutation};
+use fuzz_support::{apply, check_answer, every_float_key_rejects_nonfinite, mutation};
 use hil_tools::bench_test::BenchConfig;
 use hil_tools::BadInput;
 use proptest::prelude::*;
@@ -40,29 +40,9 @@ proptest! {
 
 #[test]
 fn bench_test_toml_rejects_nonfinite_in_every_float_key() {
-    let origin = "fuzz/bench_test.toml";
-    let mut accepted = Vec::new();
-    let mut checked = 0;
-    for lit in ["nan", "inf", "-inf"] {
-        for (line, text) in each_float_replaced(BENCH_TOML, lit) {
-            checked += 1;
-            let key = line.split('=').next().unwrap().trim().to_string();
-            match BenchConfig::from_toml_str(&text, origin) {
-                Ok(_) => accepted.push(format!("{key} = {lit}")),
-                Err(e) => {
-                    let msg = format!("{e:#}");
-                    assert!(msg.contains(origin), "{key} = {lit}: {msg}");
-                    assert!(
-                        msg.contains(&key),
-                        "{key} = {lit}: message lacks the key: {msg}"
-                    );
-                }
-            }
-        }
-    }
-    assert!(checked > 0, "no float keys found");
-    assert!(
-        accepted.is_empty(),
-        "accepted non-finite values: {accepted:?}"
+    every_float_key_rejects_nonfinite(
+        BENCH_TOML,
+        "fuzz/bench_test.toml",
+        BenchConfig::from_toml_str,
     );
 }

@@ -228,3 +228,45 @@ pub fn each_float_replaced(text: &str, lit: &str) -> Vec<(String, String)> {
     }
     out
 }
+
+/// Proptest settings for `n` cases, without regression files (the inputs are generated).
+pub fn cases(n: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases: n,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+/// Replaces every float value of `base`, one key at a time, by NaN, inf and -inf: `load` must
+/// reject each, naming `origin` and the key.
+pub fn every_float_key_rejects_nonfinite<T, E: std::fmt::Display>(
+    base: &str,
+    origin: &str,
+    load: impl Fn(&str, &str) -> Result<T, E>,
+) {
+    let mut accepted = Vec::new();
+    let mut checked = 0;
+    for lit in ["nan", "inf", "-inf"] {
+        for (line, text) in each_float_replaced(base, lit) {
+            checked += 1;
+            let key = line.split('=').next().unwrap().trim().to_string();
+            match load(&text, origin) {
+                Ok(_) => accepted.push(format!("{key} = {lit}")),
+                Err(e) => {
+                    let msg = format!("{e:#}");
+                    assert!(msg.contains(origin), "{key} = {lit}: {msg}");
+                    assert!(
+                        msg.contains(&key),
+                        "{key} = {lit}: message lacks the key: {msg}"
+                    );
+                }
+            }
+        }
+    }
+    assert!(checked > 0, "{origin}: no float keys found");
+    assert!(
+        accepted.is_empty(),
+        "{origin} accepted non-finite values: {accepted:?}"
+    );
+}
