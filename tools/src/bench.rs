@@ -149,6 +149,37 @@ struct Kept {
     plot: bool,
 }
 
+/// Keeps a run's histograms that the bench reports (turnaround, plant step, command delivery,
+/// tick lateness) for the logs and, where `plot` says so, the percentile plot.
+fn keep_run_hists(
+    kept: &mut Vec<Kept>,
+    part: &'static str,
+    hists: Vec<(String, hdrhistogram::Histogram<u64>)>,
+    start: Duration,
+    duration: Duration,
+    plot: impl Fn(&str) -> bool,
+) {
+    const REPORTED: [&str; 4] = [
+        "turnaround",
+        "plant_step",
+        "command_delivery",
+        "tick_lateness",
+    ];
+    for (tag, hist) in hists {
+        if let Some(tag) = REPORTED.into_iter().find(|t| *t == tag) {
+            kept.push(Kept {
+                part,
+                tag,
+                label: format!("{part} {tag}"),
+                plot: plot(tag),
+                hist,
+                start,
+                duration,
+            });
+        }
+    }
+}
+
 /// Runs the subcommand.
 pub fn main(args: Args) -> Result<ExitCode> {
     if let Some(run_id) = &args.ipc_echo {
@@ -525,27 +556,9 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 json!(host::steal_pct(cpu0, host::cpu_times())),
             );
             report.insert("lockstep".into(), Value::Object(m));
-            for (tag, h) in r.hists {
-                if let Some(tag) = [
-                    "turnaround",
-                    "plant_step",
-                    "command_delivery",
-                    "tick_lateness",
-                ]
-                .into_iter()
-                .find(|t| *t == tag)
-                {
-                    kept.push(Kept {
-                        part: "lockstep",
-                        tag,
-                        label: format!("lockstep {tag}"),
-                        plot: tag == "turnaround",
-                        hist: h,
-                        start,
-                        duration: r.elapsed,
-                    });
-                }
-            }
+            keep_run_hists(&mut kept, "lockstep", r.hists, start, r.elapsed, |t| {
+                t == "turnaround"
+            });
             Ok(())
         })();
         if let Err(e) = r {
@@ -640,27 +653,9 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 json!(host::steal_pct(cpu0, host::cpu_times())),
             );
             report.insert("realtime".into(), Value::Object(m));
-            for (tag, h) in r.hists {
-                if let Some(tag) = [
-                    "turnaround",
-                    "plant_step",
-                    "command_delivery",
-                    "tick_lateness",
-                ]
-                .into_iter()
-                .find(|t| *t == tag)
-                {
-                    kept.push(Kept {
-                        part: "realtime",
-                        tag,
-                        label: format!("realtime {tag}"),
-                        plot: tag != "command_delivery",
-                        hist: h,
-                        start,
-                        duration: r.elapsed,
-                    });
-                }
-            }
+            keep_run_hists(&mut kept, "realtime", r.hists, start, r.elapsed, |t| {
+                t != "command_delivery"
+            });
             Ok(())
         })();
         if let Err(e) = r {
