@@ -1,0 +1,1 @@
+//! (filled in by the change that moves the shared code here)
