@@ -51,9 +51,19 @@ pub struct Controller {
     tcu: tcu::Tcu,
     ems: ems::Ems,
     strategy: Strategy,
+    calibration_id: u32,
     p_max_pa: f64,
     nonfinite: u64,
     updates: u64,
+}
+
+/// The identity of a calibration: the low 32 bits of an xxh3-64 digest over its `Debug` text,
+/// which prints every value (floats in round-trip form), so any changed value changes it.
+pub fn calibration_id(cal: &Calibration) -> u32 {
+    let text = format!("{cal:?}");
+    let id = xxhash_rust::xxh3::xxh3_64(text.as_bytes()) as u32;
+    // 0 means "not given" on the wire.
+    id.max(1)
 }
 
 impl Controller {
@@ -67,6 +77,7 @@ impl Controller {
             tcu: tcu::Tcu::new(&cal, strategy)?,
             ems: ems::Ems::new(&cal.controller),
             strategy,
+            calibration_id: calibration_id(&cal),
             p_max_pa: cal.line_pressure.p_max_pa(),
             nonfinite: 0,
             updates: 0,
@@ -109,6 +120,7 @@ impl Controller {
             engine_run: e.engine_run,
             hpcu_mode: h.mode as u32,
             strategy: self.strategy as u32,
+            calibration_id: self.calibration_id,
             ..ControlCommand::default()
         };
         tcu::Tcu::fill(&t, &mut cmd);
@@ -125,6 +137,7 @@ impl Controller {
         let mut cmd = ControlCommand::failsafe(header, gear);
         cmd.flags |= ControlCommand::FLAG_SAFE_COMMAND;
         cmd.strategy = self.strategy as u32;
+        cmd.calibration_id = self.calibration_id;
         cmd.line_pressure_target_pa = self.p_max_pa;
         // Hold the present gear: its elements stay applied (capped by line pressure in the plant).
         let mut element = [0.0; MAX_ELEMENTS];
@@ -158,6 +171,11 @@ impl Controller {
     /// Line-pressure strategy in force.
     pub fn strategy(&self) -> Strategy {
         self.strategy
+    }
+
+    /// The calibration's identity as sent on the wire ([`calibration_id`]).
+    pub fn calibration_id(&self) -> u32 {
+        self.calibration_id
     }
 
     /// The HPCU (for inspection in tests and tools).

@@ -8,7 +8,7 @@ use crate::{Header, MAX_ELEMENTS};
 /// Sign conventions as in [`crate::PlantState`]: motoring torque positive, generating negative.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil.ControlCommand.v1")]
+#[type_name("hil.ControlCommand.v2")]
 pub struct ControlCommand {
     /// `header.step` equals the step of the [`crate::PlantState`] this command answers.
     pub header: Header,
@@ -42,8 +42,9 @@ pub struct ControlCommand {
     pub strategy: u32,
     /// Controller-side flags: see the `FLAG_*` constants.
     pub flags: u32,
-    /// Keeps the size a multiple of 8 and the layout explicit.
-    pub reserved: u32,
+    /// Identity of the calibration the controller runs: the low 32 bits of an xxh3 digest over
+    /// every calibration value it loaded (0 = not given). The plant reports it in its summary.
+    pub calibration_id: u32,
 }
 
 impl ControlCommand {
@@ -100,7 +101,7 @@ impl Default for ControlCommand {
             hpcu_mode: 0,
             strategy: 0,
             flags: 0,
-            reserved: 0,
+            calibration_id: 0,
         }
     }
 }
@@ -138,7 +139,10 @@ impl HpcuMode {
 }
 
 /// Line-pressure strategy of the TCU.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[repr(u32)]
 pub enum Strategy {
     /// Line pressure proportional to input torque, whatever the gear and mode.
@@ -150,9 +154,15 @@ pub enum Strategy {
 impl Strategy {
     /// Decodes the wire value; unknown values read as `Existing`.
     pub fn from_u32(v: u32) -> Self {
+        Self::try_from_u32(v).unwrap_or(Self::Existing)
+    }
+
+    /// Decodes the wire value; None for a value no strategy has.
+    pub fn try_from_u32(v: u32) -> Option<Self> {
         match v {
-            1 => Self::Optimal,
-            _ => Self::Existing,
+            0 => Some(Self::Existing),
+            1 => Some(Self::Optimal),
+            _ => None,
         }
     }
 
@@ -171,5 +181,11 @@ impl Strategy {
             "optimal" => Some(Self::Optimal),
             _ => None,
         }
+    }
+}
+
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
     }
 }

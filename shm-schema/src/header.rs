@@ -6,7 +6,7 @@ use crate::{SCHEMA_VERSION, STEP_S};
 /// Header carried at the front of every payload.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil.Header.v1")]
+#[type_name("hil.Header.v2")]
 pub struct Header {
     /// [`SCHEMA_VERSION`] of the sender; a receiver rejects any other value.
     pub schema_version: u32,

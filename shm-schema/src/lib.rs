@@ -28,7 +28,7 @@ pub use state::{EngineState, ModeClutchState, PlantState, ShiftPhase};
 pub use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Version of this wire contract. Bumped with every change to a payload's fields.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Fixed integration step of the plant, in nanoseconds (1 kHz).
 pub const STEP_NS: u64 = 1_000_000;

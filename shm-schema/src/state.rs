@@ -9,7 +9,7 @@ use crate::{Header, MAX_ELEMENTS};
 /// are positive when they drive the vehicle (motoring), negative when generating or braking.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil.PlantState.v1")]
+#[type_name("hil.PlantState.v2")]
 pub struct PlantState {
     /// Step, time, version and send stamp.
     pub header: Header,

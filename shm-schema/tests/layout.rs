@@ -36,7 +36,7 @@ fn control_command_layout_is_pinned() {
     assert_eq!(offset_of!(ControlCommand, element_pressure_pa), 72);
     assert_eq!(offset_of!(ControlCommand, lcsv_current_a), 136);
     assert_eq!(offset_of!(ControlCommand, gear_cmd), 168);
-    assert_eq!(offset_of!(ControlCommand, reserved), 188);
+    assert_eq!(offset_of!(ControlCommand, calibration_id), 188);
 }
 
 #[test]

@@ -20,7 +20,7 @@ pub use endpoint::{
     cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,
     Side, Wait,
 };
-pub use wait::{choose as choose_wait, WaitStrategy};
+pub use wait::{choose as choose_wait, WaitChoice, WaitStrategy};
 
 /// Errors of the shared-memory link.
 #[derive(Debug, thiserror::Error)]

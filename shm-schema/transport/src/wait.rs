@@ -52,6 +52,54 @@ impl fmt::Display for WaitStrategy {
     }
 }
 
+/// A wait strategy as a user chooses it: one of the three, or `auto` ([`choose`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum WaitChoice {
+    /// Event waits in real time, spin when pinned to distinct cores, otherwise yield.
+    #[default]
+    Auto,
+    /// Busy poll.
+    Spin,
+    /// Poll with `sched_yield` between polls.
+    Yield,
+    /// Block on the paired iceoryx2 event service.
+    Event,
+}
+
+impl WaitChoice {
+    /// The strategy this choice means for a run paced in real time or not, with the two
+    /// processes pinned to distinct cores or not.
+    pub fn resolve(self, realtime: bool, pinned_distinct_cores: bool) -> WaitStrategy {
+        match self {
+            Self::Auto => choose(realtime, pinned_distinct_cores),
+            Self::Spin => WaitStrategy::Spin,
+            Self::Yield => WaitStrategy::Yield,
+            Self::Event => WaitStrategy::Event,
+        }
+    }
+
+    /// Command-line name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Spin => "spin",
+            Self::Yield => "yield",
+            Self::Event => "event",
+        }
+    }
+}
+
+impl From<WaitStrategy> for WaitChoice {
+    fn from(w: WaitStrategy) -> Self {
+        match w {
+            WaitStrategy::Spin => Self::Spin,
+            WaitStrategy::Yield => Self::Yield,
+            WaitStrategy::Event => Self::Event,
+        }
+    }
+}
+
 /// The automatic choice: event waits when idling between real-time ticks, spin only when the two
 /// processes are pinned to distinct cores, otherwise the yield hand-off.
 pub fn choose(realtime: bool, pinned_distinct_cores: bool) -> WaitStrategy {
