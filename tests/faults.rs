@@ -274,7 +274,7 @@ fn bad_input_to_the_binaries_exits_2_with_what_is_allowed() {
     let r = hil_run(&["--pacing", "sometimes", "--duration", "1"]);
     assert_eq!(r.code(), Some(2));
     assert!(
-        r.stderr().contains("allowed lockstep or realtime"),
+        r.stderr().contains("possible values: lockstep, realtime"),
         "{}",
         r.stderr()
     );

@@ -226,11 +226,14 @@ pub fn trace_rows(path: &Path) -> (usize, f64) {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     let header = lines.next().expect("header line");
-    assert!(header.starts_with("time_s,"), "trace header: {header}");
+    assert!(
+        header.starts_with("cycle_time_s,time_s,"),
+        "trace header: {header}"
+    );
     let rows: Vec<&str> = lines.collect();
     let last_t = rows
         .last()
-        .and_then(|r| r.split(',').next())
+        .and_then(|r| r.split(',').nth(1))
         .and_then(|t| t.parse().ok())
         .unwrap_or(-1.0);
     (rows.len(), last_t)

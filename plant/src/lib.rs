@@ -19,6 +19,7 @@ pub mod motor;
 pub mod output;
 pub mod plant;
 pub mod runner;
+pub mod summary;
 pub mod table;
 pub mod totals;
 pub mod trace;

@@ -1,16 +1,22 @@
 //! The run directory: summary.json, trace.csv, digests.csv and latency histograms.
 //!
-//! Trace rows leave the 1 ms loop through a bounded crossbeam channel to a writer thread. The
-//! loop only calls `try_send`: when the writer falls behind, the row is dropped and counted,
-//! never waited for. Whatever ends the run (completion, fault, signal), [`TraceWriter::finish`]
-//! closes the channel and the writer flushes every row it received before returning.
+//! Trace rows leave the 1 ms loop through a bounded crossbeam channel to a writer thread that
+//! formats them. What happens when the writer falls behind depends on the pacing
+//! ([`Backpressure`]): a lockstep run waits for it (nothing forbids waiting there, and a lost
+//! row would be lost data), a real-time run never blocks, drops the row and counts it; the
+//! count goes to the summary and stderr. Whatever ends the run (completion, fault, signal),
+//! [`TraceWriter::finish`] closes the channel and the writer flushes every row it received.
+//!
+//! The first column, `cycle_time_s`, is the row's time on the drive cycle, t0 + t_k, so that a
+//! slice's trace lies over the cycle's; `time_s` is the time since the slice started, as the
+//! plant integrates it (and as the digest hashes it).
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 
-use crossbeam_channel::{bounded, Sender, TrySendError};
+use crossbeam_channel::{bounded, SendError, Sender, TrySendError};
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::Histogram;
@@ -18,8 +24,47 @@ use hdrhistogram::Histogram;
 use crate::runner::{LatencyFigures, RunSummary};
 use crate::trace::TraceRow;
 
-/// Rows the channel holds before the loop starts dropping.
+/// Rows the channel holds: 65 s of a full-rate real-time run, while the writer needs a few
+/// microseconds a row, so that only a stalled disk makes a real-time run drop rows.
 pub const TRACE_CHANNEL_ROWS: usize = 1 << 16;
+
+/// What the loop does with a row when the writer's channel is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backpressure {
+    /// Wait for the writer (lockstep: nothing is lost, the wall time shows the writer's cost).
+    #[default]
+    Wait,
+    /// Drop the row and count it (real time: the loop never blocks).
+    Drop,
+}
+
+/// How a trace is written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceOptions {
+    /// Keep every N-th step (1 = full 1 kHz, 0 = no trace file).
+    pub decimation: u64,
+    /// Waiting or dropping when the writer is behind.
+    pub backpressure: Backpressure,
+    /// Cycle time of the slice's start, s: `cycle_time_s` = t0 + `time_s`.
+    pub t0_s: f64,
+    /// Rows the channel holds.
+    pub channel_rows: usize,
+    /// Fault injection for tests: the writer sleeps this long after each row, us.
+    pub writer_delay_us: u64,
+}
+
+impl TraceOptions {
+    /// Every `decimation`-th step, waiting for the writer, slice starting at 0.
+    pub fn new(decimation: u64) -> Self {
+        Self {
+            decimation,
+            backpressure: Backpressure::Wait,
+            t0_s: 0.0,
+            channel_rows: TRACE_CHANNEL_ROWS,
+            writer_delay_us: 0,
+        }
+    }
+}
 
 /// Errors while writing the run directory.
 #[derive(Debug, thiserror::Error)]
@@ -74,52 +119,60 @@ pub struct TraceWriter {
     handle: Option<JoinHandle<io::Result<u64>>>,
     path: PathBuf,
     decimation: u64,
+    backpressure: Backpressure,
     offered: u64,
     dropped: u64,
 }
 
 impl TraceWriter {
     /// Starts the writer thread on `path`, keeping every `decimation`-th step (1 = full 1 kHz,
-    /// 0 = no trace file).
+    /// 0 = no trace file), waiting for the writer when it is behind.
     pub fn start(path: &Path, decimation: u64) -> Result<Self, OutputError> {
-        if decimation == 0 {
-            return Ok(Self {
-                tx: None,
-                handle: None,
-                path: path.to_path_buf(),
-                decimation,
-                offered: 0,
-                dropped: 0,
-            });
+        Self::start_with(path, &TraceOptions::new(decimation))
+    }
+
+    /// Starts the writer thread on `path` with `opts`.
+    pub fn start_with(path: &Path, opts: &TraceOptions) -> Result<Self, OutputError> {
+        let mut w = Self {
+            tx: None,
+            handle: None,
+            path: path.to_path_buf(),
+            decimation: opts.decimation,
+            backpressure: opts.backpressure,
+            offered: 0,
+            dropped: 0,
+        };
+        if opts.decimation == 0 {
+            return Ok(w);
         }
         let file = File::create(path).map_err(io_err(path))?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         write_header(&mut out).map_err(io_err(path))?;
-        let (tx, rx) = bounded::<TraceRow>(TRACE_CHANNEL_ROWS);
+        let (tx, rx) = bounded::<TraceRow>(opts.channel_rows.max(1));
+        let (t0_s, delay) = (opts.t0_s, opts.writer_delay_us);
         let handle = std::thread::Builder::new()
             .name("trace-writer".into())
             .spawn(move || {
                 let mut written = 0u64;
                 for row in rx.iter() {
+                    write!(out, "{:.3},", t0_s + row.time_s)?;
                     row.write_csv(&mut out)?;
                     written += 1;
+                    if delay > 0 {
+                        std::thread::sleep(std::time::Duration::from_micros(delay));
+                    }
                 }
                 out.flush()?;
                 Ok(written)
             })
             .map_err(io_err(path))?;
-        Ok(Self {
-            tx: Some(tx),
-            handle: Some(handle),
-            path: path.to_path_buf(),
-            decimation,
-            offered: 0,
-            dropped: 0,
-        })
+        w.tx = Some(tx);
+        w.handle = Some(handle);
+        Ok(w)
     }
 
-    /// Offers the row of step `step`; kept if the step falls on the decimation. Never blocks,
-    /// never allocates.
+    /// Offers the row of step `step`; kept if the step falls on the decimation. Never
+    /// allocates; blocks only under [`Backpressure::Wait`] while the writer is behind.
     #[inline]
     pub fn offer(&mut self, step: u64, row: &TraceRow) {
         let Some(tx) = &self.tx else { return };
@@ -127,10 +180,20 @@ impl TraceWriter {
             return;
         }
         self.offered += 1;
-        match tx.try_send(*row) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
+        let kept = match self.backpressure {
+            Backpressure::Wait => tx.send(*row).map_err(|SendError(_)| ()),
+            Backpressure::Drop => tx.try_send(*row).map_err(|e| match e {
+                TrySendError::Full(_) | TrySendError::Disconnected(_) => (),
+            }),
+        };
+        if kept.is_err() {
+            self.dropped += 1;
         }
+    }
+
+    /// Rows dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
     }
 
     /// Closes the channel, lets the writer flush every row it received, and reports.
@@ -151,7 +214,12 @@ impl TraceWriter {
     }
 }
 
+/// The trace file's first column, before [`TraceRow::HEADER`].
+pub const CYCLE_TIME_COLUMN: &str = "cycle_time_s";
+
 fn write_header(out: &mut impl Write) -> io::Result<()> {
+    out.write_all(CYCLE_TIME_COLUMN.as_bytes())?;
+    out.write_all(b",")?;
     let mut first = true;
     for h in TraceRow::HEADER {
         if !first {
@@ -314,8 +382,60 @@ mod tests {
         let text = std::fs::read_to_string(&path).expect("trace");
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 5);
-        assert!(lines[0].starts_with("time_s,"));
-        assert!(lines[4].starts_with("0.010"), "{}", lines[4]);
+        assert!(lines[0].starts_with("cycle_time_s,time_s,"));
+        assert!(lines[4].starts_with("0.010,0.010"), "{}", lines[4]);
+    }
+
+    fn rows(w: &mut TraceWriter, n: u64) {
+        for k in 0..n {
+            let row = TraceRow {
+                step: k,
+                time_s: (k + 1) as f64 * 1e-3,
+                ..TraceRow::default()
+            };
+            w.offer(k, &row);
+        }
+    }
+
+    #[test]
+    fn waiting_backpressure_keeps_every_row_of_a_slow_writer() {
+        let d = dir("wait");
+        let path = d.join("trace.csv");
+        let opts = TraceOptions {
+            channel_rows: 2,
+            writer_delay_us: 200,
+            t0_s: 345.0,
+            ..TraceOptions::new(1)
+        };
+        let mut w = TraceWriter::start_with(&path, &opts).expect("writer");
+        rows(&mut w, 200);
+        let st = w.finish().expect("finish");
+        assert_eq!((st.offered, st.written, st.dropped), (200, 200, 0));
+        let text = std::fs::read_to_string(&path).expect("trace");
+        assert_eq!(text.lines().count(), 201);
+        let first = text.lines().nth(1).expect("first row");
+        assert!(first.starts_with("345.001,0.001,"), "{first}");
+    }
+
+    #[test]
+    fn dropping_backpressure_never_waits_and_counts_what_it_lost() {
+        let d = dir("drop");
+        let path = d.join("trace.csv");
+        let opts = TraceOptions {
+            backpressure: Backpressure::Drop,
+            channel_rows: 2,
+            writer_delay_us: 2_000,
+            ..TraceOptions::new(1)
+        };
+        let mut w = TraceWriter::start_with(&path, &opts).expect("writer");
+        rows(&mut w, 200);
+        assert!(w.dropped() > 0);
+        let st = w.finish().expect("finish");
+        assert_eq!(st.offered, 200);
+        assert_eq!(st.written + st.dropped, 200, "{st:?}");
+        assert!(st.dropped >= 190, "{st:?}");
+        let text = std::fs::read_to_string(&path).expect("trace");
+        assert_eq!(text.lines().count() as u64, st.written + 1);
     }
 
     #[test]

@@ -18,9 +18,13 @@
 //! that would have put that energy back; a net charge subtracts.
 
 use serde::{Deserialize, Serialize};
-use shm_schema::{ControlCommand, Header, PlantState, SCHEMA_VERSION, STEP_S};
+use shm_schema::{ControlCommand, Header, PlantState, Strategy, SCHEMA_VERSION, STEP_S};
 use xxhash_rust::xxh3::Xxh3;
 
+pub use crate::summary::{
+    ControllerIdentity, ExitReason, FailsafeRecord, LatencyFigures, Pacing, Rejections, RunInfo,
+    RunSummary, Transport, WaitUsed,
+};
 use crate::trace::TraceRow;
 use crate::Plant;
 
@@ -176,179 +180,6 @@ impl SocCorrection {
     }
 }
 
-/// Why a command was rejected.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Rejections {
-    /// Wrong `header.schema_version`.
-    pub schema_version: u64,
-    /// Wrong `header.run_tag` (a sample of another run).
-    pub run_tag: u64,
-    /// `header.step` not equal to the plant's step.
-    pub step: u64,
-    /// A non-finite field.
-    pub nonfinite: u64,
-}
-
-impl Rejections {
-    /// All rejections.
-    pub fn total(&self) -> u64 {
-        self.schema_version + self.run_tag + self.step + self.nonfinite
-    }
-}
-
-/// Where and when the plant went fail-safe.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct FailsafeRecord {
-    /// Times the plant entered fail-safe.
-    pub episodes: u64,
-    /// Step at which the first fail-safe began.
-    pub start_step: Option<u64>,
-    /// Simulated time at which the first fail-safe began, s.
-    pub start_time_s: Option<f64>,
-    /// Step at which good commands resumed after the last episode, if they did.
-    pub recovered_step: Option<u64>,
-    /// Wall time from the last good command to fail-safe entry, ms (set by the server).
-    pub detect_ms: Option<f64>,
-}
-
-/// Latency percentiles of one histogram, microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct LatencyFigures {
-    /// Samples.
-    pub count: u64,
-    /// Median.
-    pub p50_us: f64,
-    /// 90th percentile.
-    pub p90_us: f64,
-    /// 99th percentile.
-    pub p99_us: f64,
-    /// 99.9th percentile.
-    pub p999_us: f64,
-    /// Maximum.
-    pub max_us: f64,
-    /// Mean.
-    pub mean_us: f64,
-}
-
-/// Everything the server or loop knows that the runner does not.
-#[derive(Debug, Clone, Default)]
-pub struct RunInfo {
-    /// Run id.
-    pub run_id: String,
-    /// Line-pressure strategy name.
-    pub strategy: String,
-    /// lockstep or realtime.
-    pub pacing: String,
-    /// shm or in-process.
-    pub transport: String,
-    /// Wait strategy name ("none" in process).
-    pub wait: String,
-    /// Cycle name or path.
-    pub cycle: String,
-    /// Slice start, s.
-    pub t0_s: f64,
-    /// Slice end, s.
-    pub t1_s: f64,
-    /// Wall time of the stepping loop, s.
-    pub wall_s: f64,
-    /// completed, controller_lost, interrupted:SIG..., transport_error.
-    pub exit_reason: String,
-    /// Human-readable detail of the exit reason.
-    pub exit_detail: String,
-    /// Latency percentiles by name.
-    pub latency: std::collections::BTreeMap<String, LatencyFigures>,
-    /// Trace rows written / dropped.
-    pub trace_rows_written: u64,
-    /// Trace rows dropped because the writer fell behind.
-    pub trace_rows_dropped: u64,
-    /// Trace decimation (1 = full rate, 0 = none).
-    pub trace_decimation: u64,
-    /// Late commands drained as stale by the transport.
-    pub stale_commands: u64,
-    /// Wall time from the last good command to fail-safe entry, ms.
-    pub failsafe_detect_ms: Option<f64>,
-}
-
-/// summary.json. The first keys are the contract scripts read (issue 5); the rest is detail.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunSummary {
-    /// Fuel burned, g.
-    pub fuel_g: f64,
-    /// Fuel corrected for the battery's net energy change, g.
-    pub fuel_soc_corrected_g: f64,
-    /// Distance driven, km.
-    pub distance_km: f64,
-    /// SOC at step 0.
-    pub soc_start: f64,
-    /// SOC at the last step.
-    pub soc_end: f64,
-    /// Slip events (friction elements and mode clutch).
-    pub slip_events: u64,
-    /// Gear shifts.
-    pub shifts: u64,
-    /// HPCU mode changes.
-    pub mode_changes: u64,
-    /// Steps integrated.
-    pub steps: u64,
-    /// Steps whose command was not there by the step's budget (held).
-    pub late_commands: u64,
-    /// Step of the first late command, if any: the run equals a lockstep run up to it.
-    #[serde(default)]
-    pub first_late_step: Option<u64>,
-    /// Steps run on the fail-safe command.
-    pub failsafe_steps: u64,
-    /// Wall time of the stepping loop, s.
-    pub wall_s: f64,
-    /// Hex xxh3-128 over every step's trace row (full rate).
-    pub trace_digest: String,
-    /// existing or optimal.
-    pub strategy: String,
-    /// lockstep or realtime.
-    pub pacing: String,
-    /// shm or in-process.
-    pub transport: String,
-    /// Fuel per distance, L/100 km (0 when the distance is 0).
-    pub fuel_l_per_100km: f64,
-    /// SOC-corrected fuel per distance, L/100 km.
-    pub fuel_soc_corrected_l_per_100km: f64,
-    /// Energy by sink, J (from the plant's books).
-    pub energy_j: std::collections::BTreeMap<String, f64>,
-    /// Commands rejected, by reason.
-    pub rejected_commands: Rejections,
-    /// Late answers for earlier steps drained by the transport.
-    pub stale_commands: u64,
-    /// Fail-safe record.
-    pub failsafe: FailsafeRecord,
-    /// Latency percentiles by histogram name, us.
-    pub latency: std::collections::BTreeMap<String, LatencyFigures>,
-    /// Steps per wall second.
-    pub steps_per_s: f64,
-    /// Steps the cycle slice has.
-    pub total_steps: u64,
-    /// completed, controller_lost, interrupted, transport_error.
-    pub exit_reason: String,
-    /// What happened, for people.
-    pub exit_detail: String,
-    /// Run id.
-    pub run_id: String,
-    /// Cycle name or path.
-    pub cycle: String,
-    /// Slice start, s.
-    pub t0_s: f64,
-    /// Slice end, s.
-    pub t1_s: f64,
-    /// Wait strategy of the plant.
-    pub wait: String,
-    /// Trace decimation (1 = full rate, 0 = none).
-    pub trace_decimation: u64,
-    /// Trace rows written.
-    pub trace_rows_written: u64,
-    /// Trace rows dropped because the writer fell behind.
-    pub trace_rows_dropped: u64,
-    /// SOC correction applied, g.
-    pub soc_correction_g: f64,
-}
-
 /// Counters of the command stream.
 #[derive(Debug, Clone, Copy, Default)]
 struct Counters {
@@ -358,6 +189,7 @@ struct Counters {
     rejected: Rejections,
     failsafe_steps: u64,
     consecutive_missing: u64,
+    identity: Option<ControllerIdentity>,
 }
 
 /// The plant, its command validation, watchdog and digest.
@@ -446,6 +278,29 @@ impl PlantRunner {
         }
     }
 
+    #[inline]
+    fn note_identity(&mut self, c: &ControlCommand) {
+        match &mut self.counters.identity {
+            None => {
+                self.counters.identity = Some(ControllerIdentity {
+                    strategy_raw: c.strategy,
+                    calibration_id: c.calibration_id,
+                    changes: 0,
+                })
+            }
+            Some(id) => {
+                if id.strategy_raw != c.strategy || id.calibration_id != c.calibration_id {
+                    id.changes += 1;
+                }
+            }
+        }
+    }
+
+    /// What the accepted commands said about the controller (None before the first one).
+    pub fn controller_identity(&self) -> Option<ControllerIdentity> {
+        self.counters.identity
+    }
+
     fn enter_failsafe(&mut self) {
         self.in_failsafe = true;
         self.failsafe.episodes += 1;
@@ -520,6 +375,9 @@ impl PlantRunner {
             }
             self.counters.accepted += 1;
             self.counters.consecutive_missing = 0;
+            if let Some(c) = cmd {
+                self.note_identity(c);
+            }
             if self.in_failsafe {
                 self.in_failsafe = false;
                 self.failsafe.recovered_step = Some(k);
@@ -624,6 +482,7 @@ impl PlantRunner {
                 0.0
             }
         };
+        let identity = self.counters.identity;
         let mut failsafe = self.failsafe;
         if failsafe.detect_ms.is_none() {
             failsafe.detect_ms = info.failsafe_detect_ms;
@@ -643,14 +502,22 @@ impl PlantRunner {
             failsafe_steps: self.counters.failsafe_steps,
             wall_s: info.wall_s,
             trace_digest: self.trace_digest(),
-            strategy: info.strategy.clone(),
-            pacing: info.pacing.clone(),
-            transport: info.transport.clone(),
+            strategy: identity.and_then(|i| Strategy::try_from_u32(i.strategy_raw)),
+            expected_strategy: info.expected_strategy,
+            calibration_id: identity
+                .filter(|i| i.calibration_id != 0)
+                .map(|i| format!("{:08x}", i.calibration_id)),
+            controller_identity_changes: identity.map_or(0, |i| i.changes),
+            schema_version: SCHEMA_VERSION,
+            pacing: info.pacing,
+            transport: info.transport,
             fuel_l_per_100km: per_100km(fuel_g),
             fuel_soc_corrected_l_per_100km: per_100km(fuel_soc_corrected_g),
             energy_j: t.energy_by_sink_j(),
             rejected_commands: self.counters.rejected,
             stale_commands: info.stale_commands,
+            overruns: info.overruns,
+            longest_overrun_run: info.longest_overrun_run,
             failsafe,
             latency: info.latency.clone(),
             steps_per_s: if info.wall_s > 0.0 {
@@ -665,7 +532,7 @@ impl PlantRunner {
             cycle: info.cycle.clone(),
             t0_s: info.t0_s,
             t1_s: info.t1_s,
-            wait: info.wait.clone(),
+            wait: info.wait,
             trace_decimation: info.trace_decimation,
             trace_rows_written: info.trace_rows_written,
             trace_rows_dropped: info.trace_rows_dropped,
@@ -793,10 +660,31 @@ impl RunnerSetup {
         } else {
             full.slice(t0_s, t1_s)
         };
-        let plant = Plant::new(&cfg, cycle).map_err(Box::new)?;
+        Self::from_parts(
+            &cfg,
+            &runner_cfg,
+            cycle,
+            (t0_s, t1_s),
+            run_tag,
+            watchdog_steps,
+        )
+    }
+
+    /// Builds the plant and its runner from configurations already in memory, over `cycle`
+    /// (already sliced; `slice_s` = (t0, t1) is where it lies on the full cycle).
+    pub fn from_parts(
+        cfg: &crate::config::PlantConfig,
+        runner_cfg: &RunnerConfig,
+        cycle: crate::cycle::Cycle,
+        slice_s: (f64, f64),
+        run_tag: u32,
+        watchdog_steps: u64,
+    ) -> Result<Self, SetupError> {
+        let (t0_s, t1_s) = slice_s;
+        let plant = Plant::new(cfg, cycle).map_err(Box::new)?;
         Ok(Self {
             runner: PlantRunner::new(plant, run_tag, watchdog_steps),
-            soc: SocCorrection::from_config(runner_cfg.soc_correction, &cfg),
+            soc: SocCorrection::from_config(runner_cfg.soc_correction, cfg),
             t0_s,
             t1_s,
         })

@@ -39,8 +39,9 @@ use std::time::{Duration, SystemTime};
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
-use shm_schema::STEP_NS;
-use shm_transport::WaitStrategy;
+use closed_loop::Pacing;
+use shm_schema::{Strategy, STEP_NS};
+use shm_transport::{WaitChoice, WaitStrategy};
 
 use crate::BadInput;
 use hist::{Percentiles, Tagged};
@@ -64,8 +65,8 @@ pub struct Args {
     pub duration: Option<f64>,
     /// Wait strategy of the ping-pong and the lockstep run: auto, spin, yield or event (auto:
     /// spin on distinct pinned cores, yield on one core).
-    #[arg(long, default_value = "auto")]
-    pub wait: String,
+    #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
+    pub wait: WaitChoice,
     /// Parts to run, comma-separated: host, ipc, step, lockstep, realtime (default all).
     #[arg(long, value_delimiter = ',')]
     pub parts: Vec<String>,
@@ -81,9 +82,9 @@ pub struct Args {
     /// is permitted.
     #[arg(long, conflicts_with = "rt_priority")]
     pub no_rt: bool,
-    /// Line-pressure strategy of the closed-loop parts: existing or optimal.
-    #[arg(long, default_value = "optimal")]
-    pub strategy: String,
+    /// Line-pressure strategy of the closed-loop parts.
+    #[arg(long, value_enum, default_value_t = Strategy::Optimal)]
+    pub strategy: Strategy,
     /// Echo side of the ping-pong (internal: the bench re-executes itself with it).
     #[arg(long, hide = true)]
     pub ipc_echo: Option<String>,
@@ -183,12 +184,12 @@ fn keep_run_hists(
 /// Runs the subcommand.
 pub fn main(args: Args) -> Result<ExitCode> {
     if let Some(run_id) = &args.ipc_echo {
-        let wait = WaitStrategy::parse(&args.wait).ok_or_else(|| {
-            BadInput(format!(
-                "--wait '{}': allowed spin, yield, event",
-                args.wait
-            ))
-        })?;
+        if args.wait == WaitChoice::Auto {
+            return Err(
+                BadInput("--wait auto: the echo side needs spin, yield or event".into()).into(),
+            );
+        }
+        let wait = args.wait.resolve(false, false);
         ipc::echo(run_id, wait, args.echo_core, args.echo_rt_priority)?;
         return Ok(ExitCode::SUCCESS);
     }
@@ -219,17 +220,8 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
     let cores = host::info().cores;
     // The lockstep loop's automatic choice: spin only on distinct pinned cores.
-    let wait = match args.wait.as_str() {
-        "auto" => shm_transport::choose_wait(false, cores >= 2),
-        w => WaitStrategy::parse(w)
-            .ok_or_else(|| BadInput(format!("--wait '{w}': allowed auto, spin, yield, event")))?,
-    };
-    let strategy = shm_schema::Strategy::parse(&args.strategy).ok_or_else(|| {
-        BadInput(format!(
-            "--strategy '{}': allowed existing, optimal",
-            args.strategy
-        ))
-    })?;
+    let wait = args.wait.resolve(false, cores >= 2);
+    let strategy = args.strategy;
     if let Some(p) = args.rt_priority {
         if !(1..=99).contains(&p) {
             return Err(BadInput(format!("--rt-priority {p}: allowed 1 to 99")).into());
@@ -466,9 +458,9 @@ pub fn main(args: Args) -> Result<ExitCode> {
             let r = runs::hil_run(
                 &exe,
                 &runs::RunRequest {
-                    pacing: "lockstep",
-                    strategy: strategy.as_str(),
-                    wait: wait.as_str(),
+                    pacing: Pacing::Lockstep,
+                    strategy,
+                    wait: wait.into(),
                     // Lockstep polls; never under SCHED_FIFO (RT throttling, starved peers).
                     rt_priority: None,
                     t0_s: None,
@@ -477,33 +469,17 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 },
             )
             .context("lockstep part")?;
-            let steps = r.num("steps").unwrap_or(0.0);
-            let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
-            let steps_per_s = r.num("steps_per_s").unwrap_or(steps / wall_s);
+            let sm = &r.summary;
+            let steps_per_s = sm.steps_per_s;
             let mut m = Map::new();
             m.insert("run_dir".into(), json!(dir.display().to_string()));
             m.insert("exit_code".into(), json!(r.exit_code));
-            m.insert(
-                "exit_reason".into(),
-                r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
-            );
-            m.insert("steps".into(), json!(steps as u64));
-            m.insert("wall_s".into(), json!(wall_s));
+            m.insert("exit_reason".into(), json!(sm.exit_reason));
+            m.insert("steps".into(), json!(sm.steps));
+            m.insert("wall_s".into(), json!(sm.wall_s));
             m.insert("steps_per_s".into(), json!(steps_per_s));
-            m.insert(
-                "wait".into(),
-                r.summary
-                    .get("wait")
-                    .cloned()
-                    .unwrap_or(json!(wait.as_str())),
-            );
-            m.insert(
-                "trace_digest".into(),
-                r.summary
-                    .get("trace_digest")
-                    .cloned()
-                    .unwrap_or(Value::Null),
-            );
+            m.insert("wait".into(), json!(sm.wait));
+            m.insert("trace_digest".into(), json!(sm.trace_digest));
             // Per-step wall time against the sum of its parts measured above in this run.
             let per_step_us = 1e6 / steps_per_s;
             let rtt = report
@@ -575,9 +551,9 @@ pub fn main(args: Args) -> Result<ExitCode> {
             let r = runs::hil_run(
                 &exe,
                 &runs::RunRequest {
-                    pacing: "realtime",
-                    strategy: strategy.as_str(),
-                    wait: "auto",
+                    pacing: Pacing::Realtime,
+                    strategy,
+                    wait: WaitChoice::Auto,
                     rt_priority,
                     t0_s: Some(REALTIME_T0_S),
                     duration_s: Some(budget.realtime_s),
@@ -585,57 +561,26 @@ pub fn main(args: Args) -> Result<ExitCode> {
                 },
             )
             .context("realtime part")?;
-            let steps = r.num("steps").unwrap_or(0.0);
-            let wall_s = r.num("wall_s").unwrap_or(f64::NAN);
-            let (overruns, overruns_source) = r.overruns();
+            let sm = &r.summary;
+            let (steps, wall_s) = (sm.steps as f64, sm.wall_s);
             let mut m = Map::new();
             m.insert("run_dir".into(), json!(dir.display().to_string()));
             m.insert("exit_code".into(), json!(r.exit_code));
-            m.insert(
-                "exit_reason".into(),
-                r.summary.get("exit_reason").cloned().unwrap_or(Value::Null),
-            );
+            m.insert("exit_reason".into(), json!(sm.exit_reason));
             m.insert("cycle_t0_s".into(), json!(REALTIME_T0_S));
             m.insert("sched_fifo_priority".into(), json!(rt_priority));
             m.insert("duration_s".into(), json!(budget.realtime_s));
             m.insert("steps".into(), json!(steps as u64));
             m.insert("wall_s".into(), json!(wall_s));
             m.insert("loop_rate_hz".into(), json!(steps / wall_s));
-            m.insert(
-                "wait".into(),
-                r.summary.get("wait").cloned().unwrap_or(json!("auto")),
-            );
-            m.insert(
-                "late_commands".into(),
-                r.summary
-                    .get("late_commands")
-                    .cloned()
-                    .unwrap_or(Value::Null),
-            );
-            m.insert(
-                "stale_commands".into(),
-                r.summary
-                    .get("stale_commands")
-                    .cloned()
-                    .unwrap_or(Value::Null),
-            );
-            m.insert(
-                "failsafe_steps".into(),
-                r.summary
-                    .get("failsafe_steps")
-                    .cloned()
-                    .unwrap_or(Value::Null),
-            );
-            m.insert("overruns".into(), json!(overruns));
-            m.insert("overruns_source".into(), json!(overruns_source));
-            m.insert("longest_overrun_run".into(), json!(r.longest_overrun_run()));
-            m.insert(
-                "trace_digest".into(),
-                r.summary
-                    .get("trace_digest")
-                    .cloned()
-                    .unwrap_or(Value::Null),
-            );
+            m.insert("wait".into(), json!(sm.wait));
+            m.insert("late_commands".into(), json!(sm.late_commands));
+            m.insert("stale_commands".into(), json!(sm.stale_commands));
+            m.insert("failsafe_steps".into(), json!(sm.failsafe_steps));
+            m.insert("overruns".into(), json!(sm.overruns));
+            m.insert("overruns_source".into(), json!("summary.json"));
+            m.insert("longest_overrun_run".into(), json!(sm.longest_overrun_run));
+            m.insert("trace_digest".into(), json!(sm.trace_digest));
             for (tag, key) in [
                 ("tick_lateness", "tick_lateness"),
                 ("turnaround", "turnaround"),

@@ -17,8 +17,9 @@ use serde::Serialize;
 use shm_schema::Strategy;
 
 use crate::figures::{write_panels, Panel, Series, Trace};
-use crate::run::{self, RunSpec};
+use crate::run;
 use crate::BadInput;
+use closed_loop::{InProcessSpec, LoopOptions, Transport};
 
 /// The paper's figures, quoted for the table: FTP-72 fuel in g and the improvement in %.
 const PAPER_EXISTING_FUEL_G: f64 = 407.3;
@@ -35,15 +36,16 @@ pub struct Args {
     #[arg(long, default_value = "ftp72")]
     pub cycle: String,
     /// shm (plant and controller as two processes, the default) or in-process.
-    #[arg(long, default_value = "shm")]
-    pub transport: String,
+    #[arg(long, value_enum, default_value_t = Transport::Shm)]
+    pub transport: Transport,
     /// Slice start, s.
     #[arg(long)]
     pub t0: Option<f64>,
     /// Slice length from --t0, s.
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Keep every N-th step in each run's trace.csv (10 = 100 Hz).
+    /// Keep every N-th step in each run's trace.csv (10 = 100 Hz; the figures and the line
+    /// pressure means need a trace, so 0 is refused).
     #[arg(long, default_value_t = 10)]
     pub trace_decimation: u64,
     /// Output folder (default runs/compare-<run-id>); each strategy gets a run folder in it.
@@ -105,7 +107,7 @@ pub struct Comparison {
     /// Cycle name or path.
     pub cycle: String,
     /// shm or in-process.
-    pub transport: String,
+    pub transport: Transport,
     /// The existing (torque-proportional) strategy.
     pub existing: StrategyResult,
     /// The optimal per-gear, per-mode map.
@@ -131,8 +133,8 @@ struct RunArgsParser {
 
 /// Runs one strategy and returns its summary and run folder.
 fn run_one(args: &Args, strategy: Strategy, run_id: &str, dir: &Path) -> Result<RunSummary> {
-    if args.transport == "in-process" {
-        let spec = RunSpec {
+    let summary = if args.transport == Transport::InProcess {
+        let spec = InProcessSpec {
             inputs: RunnerInputs {
                 plant_config: args.plant_config.clone(),
                 runner_config: None,
@@ -141,17 +143,42 @@ fn run_one(args: &Args, strategy: Strategy, run_id: &str, dir: &Path) -> Result<
                 t1_s: None,
                 duration_s: args.duration,
             },
-            strategy,
-            realtime: false,
             calibration: args.calibration.clone(),
-            run_id: run_id.to_string(),
-            out: Some(dir.to_path_buf()),
-            trace_decimation: args.trace_decimation,
-            watchdog_ms: 100,
-            progress: true,
+            strategy,
+            options: LoopOptions {
+                out: Some(dir.to_path_buf()),
+                trace_decimation: args.trace_decimation,
+                log_name: "hil compare".into(),
+                ..LoopOptions::new(run_id, &args.cycle)
+            },
         };
-        return run::run_in_process(&spec);
+        let r = run::run_in_process(&spec, true)?;
+        (r.code, Some(r.summary))
+    } else {
+        run_shm_one(args, strategy, run_id, dir)?
+    };
+    match summary {
+        (code, Some(s)) if code == crate::exit::OK && s.is_clean() => Ok(s),
+        (_, Some(s)) => bail!(
+            "the {} run did not complete cleanly: {} {}",
+            strategy.as_str(),
+            s.exit_reason,
+            s.exit_detail
+        ),
+        (code, None) => bail!(
+            "the {} run wrote no summary (exit code {code})",
+            strategy.as_str()
+        ),
     }
+}
+
+/// One strategy as two processes over shared memory: exit code and summary.
+fn run_shm_one(
+    args: &Args,
+    strategy: Strategy,
+    run_id: &str,
+    dir: &Path,
+) -> Result<(u8, Option<RunSummary>)> {
     let mut argv: Vec<String> = vec![
         "run".into(),
         "--cycle".into(),
@@ -176,24 +203,11 @@ fn run_one(args: &Args, strategy: Strategy, run_id: &str, dir: &Path) -> Result<
     let run_args = RunArgsParser::try_parse_from(&argv)
         .context("assembling the run options")?
         .args;
-    let r = run::run_shm(&run_args, run_id, dir, strategy)?;
+    let r = run::run_shm(&run_args, run_id, dir)?;
     for p in &r.problems {
         eprintln!("hil compare ({}): {p}", strategy.as_str());
     }
-    match r.summary {
-        Some(s) if r.code == crate::exit::OK && s.exit_reason == "completed" => Ok(s),
-        Some(s) => bail!(
-            "the {} run did not complete: {} {}",
-            strategy.as_str(),
-            s.exit_reason,
-            s.exit_detail
-        ),
-        None => bail!(
-            "the {} run wrote no summary (exit code {})",
-            strategy.as_str(),
-            r.code
-        ),
-    }
+    Ok((r.code, r.summary))
 }
 
 /// Mean line pressure per gear and mode over the moving rows of a trace.
@@ -279,7 +293,7 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
     ]);
     let c = Comparison {
         cycle: args.cycle.clone(),
-        transport: args.transport.clone(),
+        transport: args.transport,
         improvement_pct: pct_saving(existing.fuel_soc_corrected_g, optimal.fuel_soc_corrected_g),
         improvement_raw_pct: pct_saving(existing.fuel_g, optimal.fuel_g),
         mop_saving_pct: pct_saving(existing.mop_j, optimal.mop_j),
@@ -404,7 +418,8 @@ pub fn table(c: &Comparison) -> String {
     let _ = writeln!(
         s,
         "cycle {} ({}), existing vs optimal line pressure",
-        c.cycle, c.transport
+        c.cycle,
+        c.transport.as_str()
     );
     let _ = writeln!(s);
     let _ = writeln!(s, "| figure | existing | optimal | saving | paper |");
@@ -486,11 +501,10 @@ pub fn table(c: &Comparison) -> String {
 pub fn main(args: Args) -> Result<ExitCode> {
     shm_transport::signal::install_termination_handler();
     shm_transport::quiet_iceoryx2_logs();
-    if args.transport != "shm" && args.transport != "in-process" {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "--transport '{}': allowed shm or in-process",
-            args.transport
-        ))));
+    if args.trace_decimation == 0 {
+        return Err(anyhow::Error::new(BadInput(
+            "--trace-decimation 0: hil compare needs each run's trace for the line-pressure means and the figures; give 1 (full 1 kHz) or more (default 10)".into(),
+        )));
     }
     let run_id = format!("cmp-{}", &run::default_run_id()[4..]);
     let out = args

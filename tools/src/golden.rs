@@ -10,11 +10,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use controller::{Calibration, Controller};
-use plant::runner::{RunInfo, RunnerInputs, RunnerSetup};
+use closed_loop::{InProcessSpec, LoopOutcome};
 use plant::trace::TraceRow;
 use serde::{Deserialize, Serialize};
-use shm_schema::{ServiceNames, Strategy};
+use shm_schema::Strategy;
 
 use crate::BadInput;
 
@@ -89,28 +88,12 @@ pub struct Golden {
 
 /// Runs FTP-72 in process under `strategy` with the built-in configuration and records it.
 pub fn record(strategy: Strategy) -> Result<GoldenRun> {
-    let tag = ServiceNames::run_tag(GOLDEN_RUN_ID);
-    let inputs = RunnerInputs {
-        cycle: "ftp72".into(),
-        ..RunnerInputs::default()
-    };
-    let RunnerSetup {
-        mut runner,
-        soc,
-        t0_s,
-        t1_s,
-    } = RunnerSetup::build(&inputs, tag, 100)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let cal = Calibration::builtin().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let mut ctrl = Controller::try_new(cal, strategy)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let spec = InProcessSpec::new("ftp72", strategy, GOLDEN_RUN_ID);
+    let mut lp = spec.build().map_err(crate::run::loop_error)?;
     let mut rows = Vec::new();
     let mut line = Vec::with_capacity(512);
-    while !runner.done() {
-        let state = runner.state();
-        let cmd = ctrl.update(&state);
-        let row = runner.apply(Some(&cmd));
-        if runner.step_index() % 1000 == 0 {
+    while let Some(row) = lp.step() {
+        if lp.runner().step_index() % 1000 == 0 {
             line.clear();
             row.write_csv(&mut line)?;
             let text = String::from_utf8_lossy(&line);
@@ -122,19 +105,18 @@ pub fn record(strategy: Strategy) -> Result<GoldenRun> {
             );
         }
     }
-    let info = RunInfo {
-        run_id: GOLDEN_RUN_ID.into(),
-        strategy: strategy.as_str().into(),
-        pacing: "lockstep".into(),
-        transport: "in-process".into(),
-        cycle: "ftp72".into(),
-        t0_s,
-        t1_s,
-        exit_reason: "completed".into(),
-        ..RunInfo::default()
-    };
-    let s = runner.summary(&info, &soc);
-    let digests = runner.second_digests();
+    let LoopOutcome {
+        summary: s,
+        second_digests: digests,
+        ..
+    } = lp.finish().map_err(crate::run::loop_error)?;
+    if !s.exit_reason.is_completed() {
+        bail!(
+            "golden run of {strategy} ended early: {}: {}",
+            s.exit_reason,
+            s.exit_detail
+        );
+    }
     if digests.len() != rows.len() {
         bail!(
             "{} per-second digests but {} per-second rows",

@@ -4,9 +4,9 @@
 //! this executable) as children in their own process group, waits for them to connect, shows
 //! progress, forwards SIGINT/SIGTERM to the plant (which then writes its summary and trace and
 //! stops; the controller exits when the plant is gone), reaps both and reports the plant's
-//! summary. In process, [`run_in_process`] drives the same [`PlantRunner`] and
-//! [`controller::Controller`] on the same step contract, so that the trace digest equals the
-//! shared-memory lockstep digest.
+//! summary. In process, [`run_in_process`] drives the same [`closed_loop::ClosedLoop`] with the
+//! controller behind an in-process link, so that the trace digest equals the shared-memory
+//! lockstep digest.
 
 use std::io::{BufRead, BufReader, IsTerminal};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -17,13 +17,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use controller::{Calibration, Controller};
+use closed_loop::{InProcessSpec, LoopError, LoopOptions, LoopOutcome, Pacing, Transport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use plant::output::{self, LatencyHistogram, TraceWriter};
-use plant::runner::{RunInfo, RunSummary, RunnerInputs, RunnerSetup};
-use shm_schema::{ServiceNames, Strategy, STEP_NS};
-use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_then_spin_until_ns};
+use plant::runner::{RunSummary, RunnerInputs};
+use shm_schema::{ServiceNames, Strategy};
 use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
+use shm_transport::WaitChoice;
 
 use crate::BadInput;
 
@@ -34,17 +33,17 @@ const EXIT_INTERRUPTED: u8 = 130;
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// shm (two processes over iceoryx2) or in-process.
-    #[arg(long, default_value = "shm")]
-    pub transport: String,
+    #[arg(long, value_enum, default_value_t = Transport::Shm)]
+    pub transport: Transport,
     /// Drive cycle: `ftp72` or a CSV path (time_s,speed_kmh).
     #[arg(long, default_value = "ftp72")]
     pub cycle: String,
-    /// Line-pressure strategy: existing or optimal.
-    #[arg(long, default_value = "existing")]
-    pub strategy: String,
+    /// Line-pressure strategy.
+    #[arg(long, value_enum, default_value_t = Strategy::Existing)]
+    pub strategy: Strategy,
     /// lockstep (deterministic, as fast as possible) or realtime (1 ms absolute deadlines).
-    #[arg(long, default_value = "lockstep")]
-    pub pacing: String,
+    #[arg(long, value_enum, default_value_t = Pacing::Lockstep)]
+    pub pacing: Pacing,
     /// Slice length from --t0, s.
     #[arg(long)]
     pub duration: Option<f64>,
@@ -57,16 +56,19 @@ pub struct Args {
     /// Keep every N-th step in trace.csv (1 = full 1 kHz, 0 = no trace).
     #[arg(long, default_value_t = 100)]
     pub trace_decimation: u64,
+    /// Exit 1 when trace rows were dropped (a real-time writer that fell behind).
+    #[arg(long)]
+    pub strict_trace: bool,
     /// Run directory (default runs/<run-id>).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Run id (default run-<UTC date and time>-<pid>); namespaces the iceoryx2 services.
     #[arg(long)]
     pub run_id: Option<String>,
-    /// spin, yield, event or auto (event in realtime, spin when pinned to distinct cores,
-    /// otherwise yield).
-    #[arg(long, default_value = "auto")]
-    pub wait: String,
+    /// How the plant and the controller wait for each other over shm (auto: event in realtime,
+    /// spin when pinned to distinct cores, otherwise yield).
+    #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
+    pub wait: WaitChoice,
     /// Pin the plant and the controller (distinct cores when there are two or more).
     #[arg(long)]
     pub pin: bool,
@@ -94,179 +96,62 @@ pub struct Args {
     /// Extra argument for hil-controller (repeatable; fault injection in tests).
     #[arg(long, hide = true, allow_hyphen_values = true)]
     pub controller_arg: Vec<String>,
+    /// Rows the trace channel holds (a real-time run drops rows when it is full).
+    #[arg(long, hide = true, default_value_t = plant::output::TRACE_CHANNEL_ROWS)]
+    pub trace_channel_rows: usize,
+    /// Fault injection for tests: the trace writer sleeps this long per row, us.
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub trace_writer_delay_us: u64,
 }
 
-/// A resolved run request, for the command line and for other tools (compare, golden).
-#[derive(Debug, Clone)]
-pub struct RunSpec {
-    /// Cycle and configuration inputs.
-    pub inputs: RunnerInputs,
-    /// Line-pressure strategy.
-    pub strategy: Strategy,
-    /// Real-time pacing (false: lockstep).
-    pub realtime: bool,
-    /// Controller calibration folder (None: built in).
-    pub calibration: Option<PathBuf>,
-    /// Run id.
-    pub run_id: String,
-    /// Run directory; None writes nothing (in process only).
-    pub out: Option<PathBuf>,
-    /// Trace decimation (1 = full rate, 0 = none).
-    pub trace_decimation: u64,
-    /// Watchdog, ms.
-    pub watchdog_ms: u64,
-    /// Show a progress bar on stderr when it is a terminal.
-    pub progress: bool,
-}
-
-impl RunSpec {
-    /// The built-in configuration over `cycle` (`ftp72` or a path), lockstep, no files.
-    pub fn new(cycle: &str, strategy: Strategy) -> Self {
-        Self {
-            inputs: RunnerInputs {
-                cycle: cycle.to_string(),
-                ..RunnerInputs::default()
-            },
-            strategy,
-            realtime: false,
-            calibration: None,
-            run_id: default_run_id(),
-            out: None,
-            trace_decimation: 0,
-            watchdog_ms: 100,
-            progress: false,
+impl Args {
+    /// The plant inputs these options name.
+    pub fn inputs(&self) -> RunnerInputs {
+        RunnerInputs {
+            plant_config: self.plant_config.clone(),
+            runner_config: self.runner_config.clone(),
+            cycle: self.cycle.clone(),
+            t0_s: self.t0,
+            t1_s: self.t1,
+            duration_s: self.duration,
         }
     }
 }
 
-/// An in-process run's results: the summary and one digest per simulated second.
-#[derive(Debug, Clone)]
-pub struct InProcessRun {
-    /// The summary (as summary.json).
-    pub summary: RunSummary,
-    /// xxh3-64 of each simulated second's trace rows.
-    pub second_digests: Vec<u64>,
-}
-
-/// Runs plant and controller in this process on the step contract and returns the summary.
-pub fn run_in_process(spec: &RunSpec) -> anyhow::Result<RunSummary> {
-    Ok(run_in_process_detailed(spec)?.summary)
-}
-
-/// As [`run_in_process`], also returning the per-second digests.
-pub fn run_in_process_detailed(spec: &RunSpec) -> anyhow::Result<InProcessRun> {
-    let tag = ServiceNames::run_tag(&spec.run_id);
-    let watchdog_steps = (spec.watchdog_ms * 1_000_000 / STEP_NS).max(1);
-    let RunnerSetup {
-        mut runner,
-        soc,
-        t0_s,
-        t1_s,
-    } = RunnerSetup::build(&spec.inputs, tag, watchdog_steps)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let cal = match &spec.calibration {
-        Some(d) => Calibration::load(d),
-        None => Calibration::builtin(),
-    }
-    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let mut ctrl = Controller::try_new(cal, spec.strategy)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let mut writer = match &spec.out {
-        Some(dir) => {
-            output::create_run_dir(dir)?;
-            Some(TraceWriter::start(
-                &dir.join("trace.csv"),
-                spec.trace_decimation,
-            )?)
+/// Runs `spec` in this process through the closed loop, with a progress bar on stderr when
+/// `progress` and stderr is a terminal. Bad input comes back marked [`BadInput`].
+pub fn run_in_process(spec: &InProcessSpec, progress: bool) -> anyhow::Result<LoopOutcome> {
+    let lp = spec.build().map_err(loop_error)?;
+    let bar = progress_bar(progress, lp.total_steps());
+    let outcome = match bar {
+        None => lp.run_to_end(),
+        Some(bar) => {
+            let done = Arc::new(AtomicU64::new(0));
+            let stop = Arc::new(AtomicBool::new(false));
+            let lp = lp.with_progress(done.clone());
+            let (d, st, b) = (done.clone(), stop.clone(), bar.clone());
+            let painter = std::thread::spawn(move || {
+                while !st.load(Ordering::Relaxed) {
+                    b.set_position(d.load(Ordering::Relaxed));
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+            });
+            let r = lp.run_to_end();
+            stop.store(true, Ordering::Relaxed);
+            let _ = painter.join();
+            bar.finish_and_clear();
+            r
         }
-        None => None,
     };
-    let total = runner.total_steps();
-    let bar = progress_bar(spec.progress, total);
-    let mut step_exec = LatencyHistogram::new("plant_and_controller_step");
-    let mut lateness = LatencyHistogram::new("tick_lateness");
-    if spec.realtime && !set_timer_slack_ns(1) {
-        eprintln!("hil run: PR_SET_TIMERSLACK refused");
+    outcome.map_err(loop_error)
+}
+
+/// A loop error as an anyhow error, bad input marked for exit code 2.
+pub fn loop_error(e: LoopError) -> anyhow::Error {
+    match e {
+        LoopError::BadInput(m) => anyhow::Error::new(BadInput(m)),
+        LoopError::Fault(m) => anyhow::anyhow!(m),
     }
-    let mut exit_reason = "completed".to_string();
-    let mut exit_detail = String::new();
-    let t_start = now_ns();
-    let tick0 = t_start + 2 * STEP_NS;
-    while !runner.done() {
-        let k = runner.step_index();
-        if let Some(sig) = termination_signal() {
-            exit_reason = format!("interrupted:{}", signal_name(sig));
-            exit_detail = format!("{} received at step {k}", signal_name(sig));
-            break;
-        }
-        if spec.realtime {
-            let deadline = tick0 + k * STEP_NS;
-            sleep_then_spin_until_ns(deadline, 150_000, || termination_signal().is_some());
-            lateness.record(now_ns().saturating_sub(deadline));
-        }
-        let t0 = if spec.realtime { now_ns() } else { 0 };
-        let state = runner.state();
-        let cmd = ctrl.update(&state);
-        let row = runner.apply(Some(&cmd));
-        if let Some(w) = writer.as_mut() {
-            w.offer(k, &row);
-        }
-        if spec.realtime {
-            step_exec.record(now_ns() - t0);
-        }
-        if k % 4096 == 0 {
-            if let Some(b) = &bar {
-                b.set_position(k);
-            }
-        }
-    }
-    let wall_s = (now_ns() - t_start) as f64 / 1e9;
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    let mut info = RunInfo {
-        run_id: spec.run_id.clone(),
-        strategy: spec.strategy.as_str().into(),
-        pacing: if spec.realtime {
-            "realtime"
-        } else {
-            "lockstep"
-        }
-        .into(),
-        transport: "in-process".into(),
-        wait: "none".into(),
-        cycle: spec.inputs.cycle.clone(),
-        t0_s,
-        t1_s,
-        wall_s,
-        exit_reason,
-        exit_detail,
-        trace_decimation: if spec.out.is_some() {
-            spec.trace_decimation
-        } else {
-            0
-        },
-        ..RunInfo::default()
-    };
-    if let Some(w) = writer {
-        let stats = w.finish()?;
-        info.trace_rows_written = stats.written;
-        info.trace_rows_dropped = stats.dropped;
-    }
-    let hists = [&step_exec, &lateness];
-    for h in hists {
-        if !h.hist.is_empty() {
-            info.latency.insert(h.name.to_string(), h.figures());
-        }
-    }
-    let summary = match &spec.out {
-        Some(dir) => output::write_run_outputs(dir, &runner, &info, &soc, &hists)?,
-        None => runner.summary(&info, &soc),
-    };
-    Ok(InProcessRun {
-        summary,
-        second_digests: runner.second_digests(),
-    })
 }
 
 fn progress_bar(wanted: bool, total: u64) -> Option<ProgressBar> {
@@ -344,15 +229,11 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<
 }
 
 /// Spawns hil-plant and hil-controller for `args`, runs them to the end and reaps both.
-pub fn run_shm(
-    args: &Args,
-    run_id: &str,
-    out: &Path,
-    strategy: Strategy,
-) -> anyhow::Result<ShmRun> {
+pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> {
+    let strategy = args.strategy;
     let plant_bin = sibling("hil-plant")?;
     let ctrl_bin = sibling("hil-controller")?;
-    let realtime = args.pacing == "realtime";
+    let realtime = args.pacing == Pacing::Realtime;
     let cores = shm_transport::rt::core_count();
     let distinct = args.pin && cores >= 2;
 
@@ -363,14 +244,27 @@ pub fn run_shm(
         "--cycle",
         &args.cycle,
         "--pacing",
-        &args.pacing,
+        args.pacing.as_str(),
     ])
-    .args(["--wait", &args.wait, "--strategy", strategy.as_str()])
+    .args([
+        "--wait",
+        args.wait.as_str(),
+        "--strategy",
+        strategy.as_str(),
+    ])
     .arg("--out")
     .arg(out)
     .args(["--trace-decimation", &args.trace_decimation.to_string()])
     .args(["--watchdog-ms", &args.watchdog_ms.to_string()])
     .arg("--progress");
+    if args.strict_trace {
+        pc.arg("--strict-trace");
+    }
+    pc.args(["--trace-channel-rows", &args.trace_channel_rows.to_string()])
+        .args([
+            "--trace-writer-delay-us",
+            &args.trace_writer_delay_us.to_string(),
+        ]);
     for (flag, v) in [
         ("--t0", args.t0),
         ("--t1", args.t1),
@@ -393,7 +287,7 @@ pub fn run_shm(
         "--strategy",
         strategy.as_str(),
         "--wait",
-        &args.wait,
+        args.wait.as_str(),
     ]);
     if realtime {
         cc.arg("--realtime");
@@ -553,36 +447,31 @@ pub fn run_shm(
     })
 }
 
-fn parse_strategy(s: &str) -> anyhow::Result<Strategy> {
-    Strategy::parse(s).ok_or_else(|| {
-        anyhow::Error::new(BadInput(format!(
-            "--strategy '{s}': allowed existing or optimal"
-        )))
-    })
-}
-
+/// Refuses, before any work, what the options cannot honour together.
 fn check_args(args: &Args) -> anyhow::Result<()> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
-    if !matches!(args.transport.as_str(), "shm" | "in-process") {
-        return bad(format!(
-            "--transport '{}': allowed shm or in-process",
-            args.transport
-        ));
-    }
-    if !matches!(args.pacing.as_str(), "lockstep" | "realtime") {
-        return bad(format!(
-            "--pacing '{}': allowed lockstep or realtime",
-            args.pacing
-        ));
-    }
-    if !matches!(args.wait.as_str(), "spin" | "yield" | "event" | "auto") {
-        return bad(format!(
-            "--wait '{}': allowed spin, yield, event or auto",
-            args.wait
-        ));
-    }
     if args.watchdog_ms == 0 {
         return bad("--watchdog-ms 0: allowed 1 or more".into());
+    }
+    if args.transport == Transport::InProcess {
+        let shm_only = [
+            ("--wait", args.wait != WaitChoice::Auto),
+            ("--pin", args.pin),
+            ("--rt-priority", args.rt_priority.is_some()),
+            ("--mlock", args.mlock),
+            ("--controller-arg", !args.controller_arg.is_empty()),
+        ];
+        if let Some((flag, _)) = shm_only.iter().find(|(_, set)| *set) {
+            return bad(format!(
+                "{flag} applies to the two processes over shared memory; it cannot be honoured with --transport in-process (drop it, or use --transport shm)"
+            ));
+        }
+    }
+    if args.strict_trace && args.trace_decimation == 0 {
+        return bad(
+            "--strict-trace with --trace-decimation 0: there is no trace to keep whole; give a decimation of 1 or more"
+                .into(),
+        );
     }
     Ok(())
 }
@@ -591,7 +480,11 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
 pub fn print_human(s: &RunSummary, out: &Path) {
     println!(
         "run {} ({}, {}, {}, wait {})",
-        s.run_id, s.transport, s.pacing, s.strategy, s.wait
+        s.run_id,
+        s.transport.as_str(),
+        s.pacing.as_str(),
+        s.strategy_name(),
+        s.wait.as_str()
     );
     println!(
         "  cycle {} [{:.0} s, {:.0} s]: {} of {} steps in {:.3} s ({:.0} steps/s); {}",
@@ -638,7 +531,6 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     install_termination_handler();
     shm_transport::quiet_iceoryx2_logs();
     check_args(&args)?;
-    let strategy = parse_strategy(&args.strategy)?;
     let run_id = args.run_id.clone().unwrap_or_else(default_run_id);
     ServiceNames::for_run(&run_id)
         .map_err(|e| anyhow::Error::new(BadInput(format!("--run-id: {e}"))))?;
@@ -646,35 +538,31 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
-    let (summary, code, problems) = if args.transport == "in-process" {
-        let spec = RunSpec {
-            inputs: RunnerInputs {
-                plant_config: args.plant_config.clone(),
-                runner_config: args.runner_config.clone(),
-                cycle: args.cycle.clone(),
-                t0_s: args.t0,
-                t1_s: args.t1,
-                duration_s: args.duration,
-            },
-            strategy,
-            realtime: args.pacing == "realtime",
-            calibration: args.calibration.clone(),
-            run_id: run_id.clone(),
-            out: Some(out.clone()),
-            trace_decimation: args.trace_decimation,
-            watchdog_ms: args.watchdog_ms,
-            progress: true,
-        };
-        let s = run_in_process(&spec)?;
-        let code = if s.exit_reason == "completed" {
-            crate::exit::OK
-        } else {
-            EXIT_INTERRUPTED
-        };
-        (Some(s), code, Vec::new())
-    } else {
-        let r = run_shm(&args, &run_id, &out, strategy)?;
-        (r.summary, r.code, r.problems)
+    let (summary, code, problems) = match args.transport {
+        Transport::InProcess => {
+            let spec = InProcessSpec {
+                inputs: args.inputs(),
+                calibration: args.calibration.clone(),
+                strategy: args.strategy,
+                options: LoopOptions {
+                    pacing: args.pacing,
+                    out: Some(out.clone()),
+                    trace_decimation: args.trace_decimation,
+                    strict_trace: args.strict_trace,
+                    trace_channel_rows: args.trace_channel_rows,
+                    trace_writer_delay_us: args.trace_writer_delay_us,
+                    watchdog_ms: args.watchdog_ms,
+                    log_name: "hil run".into(),
+                    ..LoopOptions::new(&run_id, &args.cycle)
+                },
+            };
+            let r = run_in_process(&spec, true)?;
+            (Some(r.summary), r.code, Vec::new())
+        }
+        Transport::Shm => {
+            let r = run_shm(&args, &run_id, &out)?;
+            (r.summary, r.code, r.problems)
+        }
     };
     match &summary {
         Some(s) if args.json => {
@@ -687,8 +575,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("hil run: {p}");
     }
     if let Some(s) = &summary {
-        if s.exit_reason != "completed" {
+        if !s.exit_reason.is_completed() {
             eprintln!("hil run: {}: {}", s.exit_reason, s.exit_detail);
+        } else if s.trace_rows_dropped > 0 {
+            eprintln!(
+                "hil run: warning: completed, but {} trace rows were dropped ({})",
+                s.trace_rows_dropped, s.exit_detail
+            );
         }
     } else {
         eprintln!(

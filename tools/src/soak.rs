@@ -26,10 +26,12 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use closed_loop::{Pacing, Transport};
 use plant::cycle::Cycle;
 use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
 use shm_transport::signal::install_termination_handler;
+use shm_transport::WaitChoice;
 
 use crate::run;
 use crate::BadInput;
@@ -46,9 +48,9 @@ pub struct Args {
     /// Drive cycle: `ftp72` or a CSV path; repeated when shorter than --duration-s.
     #[arg(long, default_value = "ftp72")]
     pub cycle: String,
-    /// Line-pressure strategy: existing or optimal.
-    #[arg(long, default_value = "optimal")]
-    pub strategy: String,
+    /// Line-pressure strategy.
+    #[arg(long, value_enum, default_value_t = Strategy::Optimal)]
+    pub strategy: Strategy,
     /// Keep every N-th step in trace.csv (1 = full 1 kHz).
     #[arg(long, default_value_t = 10)]
     pub trace_decimation: u64,
@@ -61,9 +63,9 @@ pub struct Args {
     /// Largest memory growth per process that passes, kB.
     #[arg(long, default_value_t = 1024)]
     pub max_growth_kb: i64,
-    /// spin, yield, event or auto.
-    #[arg(long, default_value = "auto")]
-    pub wait: String,
+    /// How the two processes wait for each other.
+    #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
+    pub wait: WaitChoice,
     /// No good command within this many ms sends the plant fail-safe (which fails the soak).
     #[arg(long, default_value_t = 100)]
     pub watchdog_ms: u64,
@@ -179,7 +181,7 @@ fn bad(m: String) -> anyhow::Error {
     anyhow::Error::new(BadInput(m))
 }
 
-fn check(args: &Args) -> anyhow::Result<Strategy> {
+fn check(args: &Args) -> anyhow::Result<()> {
     if !(args.duration_s.is_finite() && args.duration_s >= 1.0) {
         return Err(bad(format!(
             "--duration-s {}: allowed a finite number of seconds >= 1",
@@ -203,12 +205,7 @@ fn check(args: &Args) -> anyhow::Result<Strategy> {
             args.warmup_s
         )));
     }
-    Strategy::parse(&args.strategy).ok_or_else(|| {
-        bad(format!(
-            "--strategy '{}': allowed existing or optimal",
-            args.strategy
-        ))
-    })
+    Ok(())
 }
 
 /// The cycle repeated end to end until it lasts at least `duration_s`, as CSV text
@@ -308,7 +305,7 @@ fn count_rows(path: &Path) -> anyhow::Result<u64> {
 pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
     install_termination_handler();
     shm_transport::quiet_iceoryx2_logs();
-    let strategy = check(args)?;
+    check(args)?;
     let run_id = args
         .run_id
         .clone()
@@ -333,17 +330,17 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
     };
 
     let run_args = run::Args {
-        transport: "shm".into(),
+        transport: Transport::Shm,
         cycle: cycle_run.clone(),
-        strategy: args.strategy.clone(),
-        pacing: "realtime".into(),
+        strategy: args.strategy,
+        pacing: Pacing::Realtime,
         duration: Some(args.duration_s),
         t0: None,
         t1: None,
         trace_decimation: args.trace_decimation,
         out: Some(out.clone()),
         run_id: Some(run_id.clone()),
-        wait: args.wait.clone(),
+        wait: args.wait,
         pin: args.pin,
         watchdog_ms: args.watchdog_ms,
         rt_priority: args.rt_priority,
@@ -352,13 +349,16 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         calibration: None,
         runner_config: None,
         json: false,
+        strict_trace: false,
         controller_arg: Vec::new(),
+        trace_channel_rows: plant::output::TRACE_CHANNEL_ROWS,
+        trace_writer_delay_us: 0,
     };
 
     let t_start = Instant::now();
     let handle = {
         let (run_args, run_id, out) = (run_args.clone(), run_id.clone(), out.clone());
-        std::thread::spawn(move || run::run_shm(&run_args, &run_id, &out, strategy))
+        std::thread::spawn(move || run::run_shm(&run_args, &run_id, &out))
     };
     let mut samples = Vec::new();
     let period = Duration::from_secs_f64(args.sample_s);
@@ -404,7 +404,7 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
     let expected = summary.steps.div_ceil(dec);
     let in_file = count_rows(&out.join("trace.csv"))?;
     let lost = expected as i64 - in_file as i64;
-    if summary.exit_reason != "completed" || shm.code != crate::exit::OK {
+    if !summary.exit_reason.is_completed() || shm.code != crate::exit::OK {
         failures.push(format!(
             "run ended with {} (code {}): {}",
             summary.exit_reason, shm.code, summary.exit_detail
@@ -454,7 +454,7 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         rejected_commands: summary.rejected_commands.total(),
         failsafe_steps: summary.failsafe_steps,
         latency: summary.latency.clone(),
-        exit_reason: summary.exit_reason.clone(),
+        exit_reason: summary.exit_reason.to_string(),
         run_code: shm.code,
         problems: shm.problems,
         max_growth_kb: args.max_growth_kb,

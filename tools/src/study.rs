@@ -20,12 +20,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use controller::{Calibration, Controller};
+use closed_loop::{ClosedLoop, Link, LoopOptions};
+use controller::Calibration;
 use plant::config::PlantConfig;
 use plant::cycle::Cycle;
-use plant::runner::{PlantRunner, RunInfo, RunSummary, RunnerConfig, SocCorrection};
+use plant::runner::{RunSummary, RunnerConfig, RunnerSetup};
 use plant::transmission::{GearTrain, RegulatorLimits, PA_PER_BAR};
-use plant::Plant;
 use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
 
@@ -107,29 +107,23 @@ pub fn run_with(
     cycle: &Cycle,
     strategy: Strategy,
 ) -> Result<RunSummary> {
-    let plant = Plant::new(cfg, cycle.clone()).context("building the plant")?;
-    let tag = ServiceNames::run_tag("study");
-    let mut runner = PlantRunner::new(plant, tag, 100);
+    let opts = LoopOptions::new("study", cycle.name());
     let rc = RunnerConfig::builtin().context("runner configuration")?;
-    let soc = SocCorrection::from_config(rc.soc_correction, cfg);
-    let mut ctrl = Controller::try_new(cal.clone(), strategy)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    while !runner.done() {
-        let state = runner.state();
-        let cmd = ctrl.update(&state);
-        runner.apply(Some(&cmd));
-    }
-    let info = RunInfo {
-        run_id: "study".into(),
-        strategy: strategy.as_str().into(),
-        pacing: "lockstep".into(),
-        transport: "in-process".into(),
-        cycle: cycle.name().into(),
-        t1_s: cycle.duration_s(),
-        exit_reason: "completed".into(),
-        ..RunInfo::default()
-    };
-    Ok(runner.summary(&info, &soc))
+    let setup = RunnerSetup::from_parts(
+        cfg,
+        &rc,
+        cycle.clone(),
+        (0.0, cycle.duration_s()),
+        ServiceNames::run_tag(&opts.run_id),
+        opts.watchdog_steps(),
+    )
+    .context("building the plant")?;
+    let ctrl =
+        closed_loop::build_controller(cal.clone(), strategy).map_err(crate::run::loop_error)?;
+    let out = ClosedLoop::new(setup, Link::in_process(ctrl), opts)
+        .and_then(ClosedLoop::run_to_end)
+        .map_err(crate::run::loop_error)?;
+    Ok(out.summary)
 }
 
 /// The plant configuration and calibration for one value of the parameter.

@@ -63,5 +63,5 @@ fn an_unknown_transport_is_bad_input() {
         .output()
         .expect("hil runs");
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("allowed shm or in-process"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("possible values: shm, in-process"));
 }

@@ -8,10 +8,11 @@
 
 use std::sync::OnceLock;
 
+use closed_loop::{build_plant, ClosedLoop, InProcessSpec, Link};
 use controller::line_pressure::LinePressureCalibration;
 use controller::{Calibration, Controller};
-use hil_tools::run::{run_in_process, RunSpec};
-use plant::runner::{RunInfo, RunSummary, RunnerInputs, RunnerSetup};
+use hil_tools::run::run_in_process;
+use plant::runner::RunSummary;
 use plant::transmission::gear_train::GearTrain;
 use shm_schema::{HpcuMode, Strategy, STEP_S};
 
@@ -43,19 +44,12 @@ struct Run {
 
 fn closed_loop(strategy: Strategy, cal: Calibration) -> Run {
     let p_max_bar = cal.line_pressure.p_max_bar;
-    let inputs = RunnerInputs {
-        cycle: "ftp72".into(),
-        ..RunnerInputs::default()
-    };
-    let RunnerSetup {
-        mut runner, soc, ..
-    } = RunnerSetup::build(&inputs, 7, 100).unwrap();
-    let mut ctrl = Controller::try_new(cal, strategy).unwrap();
-    let mut rows = Vec::with_capacity(runner.total_steps() as usize);
-    while !runner.done() {
-        let state = runner.state();
-        let cmd = ctrl.update(&state);
-        let r = runner.apply(Some(&cmd));
+    let spec = InProcessSpec::new("ftp72", strategy, "ctrl-ftp72");
+    let setup = build_plant(&spec.inputs, &spec.options).unwrap();
+    let ctrl = Controller::try_new(cal, strategy).unwrap();
+    let mut lp = ClosedLoop::new(setup, Link::in_process(ctrl), spec.options.clone()).unwrap();
+    let mut rows = Vec::with_capacity(lp.total_steps() as usize);
+    while let Some(r) = lp.step() {
         rows.push(Row {
             time_s: r.time_s,
             target_kmh: r.target_speed_kmh,
@@ -68,15 +62,17 @@ fn closed_loop(strategy: Strategy, cal: Calibration) -> Run {
             slip: r.slip,
         });
     }
-    let info = RunInfo {
-        strategy: strategy.as_str().into(),
-        ..RunInfo::default()
+    let nonfinite_states = match lp.link() {
+        Link::InProcess(p) => p.controller().nonfinite_states(),
+        Link::Shm(_) => unreachable!("an in-process loop"),
     };
+    let out = lp.finish().unwrap();
+    assert!(out.summary.exit_reason.is_completed());
     Run {
         rows,
-        summary: runner.summary(&info, &soc),
+        summary: out.summary,
         p_max_bar,
-        nonfinite_states: ctrl.nonfinite_states(),
+        nonfinite_states,
     }
 }
 
@@ -93,12 +89,15 @@ fn runs() -> &'static [Run; 2] {
 #[test]
 fn this_loop_is_the_in_process_run_of_hil_run() {
     for run in runs() {
-        let strategy = Strategy::parse(&run.summary.strategy).unwrap();
-        let s = run_in_process(&RunSpec::new("ftp72", strategy)).unwrap();
+        let strategy = run.summary.strategy.unwrap();
+        let s = run_in_process(&InProcessSpec::new("ftp72", strategy, "hil-run"), false)
+            .unwrap()
+            .summary;
         assert_eq!(
-            s.trace_digest, run.summary.trace_digest,
+            s.trace_digest,
+            run.summary.trace_digest,
             "{}",
-            run.summary.strategy
+            run.summary.strategy_name()
         );
         assert_eq!(s.steps as usize, run.rows.len());
     }
@@ -130,7 +129,7 @@ fn ftp72_follows_the_trace_within_epa_tolerance_for_both_strategies() {
         assert!(
             worst.0 <= 0.0,
             "{}: speed leaves the EPA band by {:.2} km/h at t = {:.2} s",
-            run.summary.strategy,
+            run.summary.strategy_name(),
             worst.0,
             worst.1
         );
@@ -140,11 +139,16 @@ fn ftp72_follows_the_trace_within_epa_tolerance_for_both_strategies() {
 #[test]
 fn ftp72_has_no_slip_events_for_both_strategies() {
     for run in runs() {
-        assert_eq!(run.summary.slip_events, 0, "{}", run.summary.strategy);
+        assert_eq!(
+            run.summary.slip_events,
+            0,
+            "{}",
+            run.summary.strategy_name()
+        );
         assert!(
             run.rows.iter().all(|r| r.slip == 0),
             "{}",
-            run.summary.strategy
+            run.summary.strategy_name()
         );
         assert_eq!(run.nonfinite_states, 0);
     }
@@ -166,7 +170,7 @@ fn every_shift_holds_pmax_for_0_8_s_in_the_trace() {
                 assert!(
                     (r.line_cmd_bar - run.p_max_bar).abs() < 1e-9,
                     "{}: shift {} -> {} at t = {:.3} s: line command {:.3} bar at t = {:.3} s, not Pmax",
-                    run.summary.strategy,
+                    run.summary.strategy_name(),
                     rows[i - 1].gear_cmd,
                     rows[i].gear_cmd,
                     rows[i].time_s,
@@ -179,7 +183,7 @@ fn every_shift_holds_pmax_for_0_8_s_in_the_trace() {
             assert!(
                 peak > run.p_max_bar - 1.0,
                 "{}: shift at t = {:.3} s peaks at {peak:.2} bar",
-                run.summary.strategy,
+                run.summary.strategy_name(),
                 rows[i].time_s
             );
             // Pmax is released after the hold when no other shift follows within 0.5 s.
@@ -191,7 +195,7 @@ fn every_shift_holds_pmax_for_0_8_s_in_the_trace() {
                 assert!(
                     rows[later].line_cmd_bar < run.p_max_bar,
                     "{}: Pmax still held 1.3 s after the shift at {:.3} s",
-                    run.summary.strategy,
+                    run.summary.strategy_name(),
                     rows[i].time_s
                 );
             }
@@ -199,7 +203,7 @@ fn every_shift_holds_pmax_for_0_8_s_in_the_trace() {
         assert!(
             shifts >= 50,
             "{}: only {shifts} shifts",
-            run.summary.strategy
+            run.summary.strategy_name()
         );
         assert_eq!(
             shifts as u64, run.summary.shifts,
@@ -215,7 +219,7 @@ fn ftp72_is_charge_sustaining_and_reports_soc_corrected_fuel() {
         assert!(
             (s.soc_end - s.soc_start).abs() <= 0.05,
             "{}: SOC {} -> {}",
-            s.strategy,
+            s.strategy_name(),
             s.soc_start,
             s.soc_end
         );
@@ -227,7 +231,7 @@ fn ftp72_is_charge_sustaining_and_reports_soc_corrected_fuel() {
 #[test]
 fn launch_at_347_s_is_in_ev_then_hev_near_349_s_then_first_to_second_as_in_figure_15() {
     for run in runs() {
-        let name = &run.summary.strategy;
+        let name = run.summary.strategy_name();
         let after = |t: f64| run.rows.iter().filter(move |r| r.time_s >= t);
         let moves = after(340.0).find(|r| r.speed_kmh > 0.5).unwrap();
         assert!(

@@ -1,0 +1,237 @@
+//! hil-plant: the 1 kHz plant server, a thin main over [`closed_loop::ClosedLoop`] with the
+//! controller behind iceoryx2. Publishes PlantState k, waits for ControlCommand k, integrates
+//! one step; writes the run directory at the end, whatever the end.
+//!
+//! Exit codes: 0 the cycle completed; 1 a fault (controller lost, transport failure, fail-safe
+//! episodes, dropped trace rows with --strict-trace); 2 bad input (config, cycle or argument);
+//! 130 interrupted by SIGINT or SIGTERM (summary written).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use clap::Parser;
+use closed_loop::{
+    build_plant, ClosedLoop, Link, LoopError, LoopOptions, Pacing, EXIT_BAD_INPUT, EXIT_FAULT,
+};
+use plant::runner::RunnerInputs;
+use shm_schema::{ServiceNames, Strategy};
+use shm_transport::rt;
+use shm_transport::signal::install_termination_handler;
+use shm_transport::{PlantLink, WaitChoice, WaitStrategy};
+
+/// The HIL plant server.
+#[derive(Parser, Debug)]
+#[command(name = "hil-plant", version, about)]
+struct Args {
+    /// Run id; namespaces the iceoryx2 services.
+    #[arg(long)]
+    run_id: String,
+    /// Drive cycle: `ftp72` or a CSV path (time_s,speed_kmh).
+    #[arg(long, default_value = "ftp72")]
+    cycle: String,
+    /// Slice start, s.
+    #[arg(long)]
+    t0: Option<f64>,
+    /// Slice end, s.
+    #[arg(long)]
+    t1: Option<f64>,
+    /// Slice length from t0, s (instead of --t1).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// lockstep (as fast as possible, deterministic) or realtime (1 ms absolute deadlines).
+    #[arg(long, value_enum, default_value_t = Pacing::Lockstep)]
+    pacing: Pacing,
+    /// How to wait for commands.
+    #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
+    wait: WaitChoice,
+    /// Pin the stepping thread to this core index.
+    #[arg(long)]
+    pin_core: Option<usize>,
+    /// True when the controller is pinned to another core (lets auto choose spin).
+    #[arg(long)]
+    peer_on_other_core: bool,
+    /// Request SCHED_FIFO at this priority (1-99); polling waits then become event waits.
+    #[arg(long)]
+    rt_priority: Option<i32>,
+    /// Lock all pages in RAM (mlockall).
+    #[arg(long)]
+    mlock: bool,
+    /// Run directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep every N-th step in trace.csv (1 = full 1 kHz, 0 = no trace).
+    #[arg(long, default_value_t = 100)]
+    trace_decimation: u64,
+    /// Exit 1 when trace rows were dropped (a real-time writer that fell behind).
+    #[arg(long)]
+    strict_trace: bool,
+    /// Rows the trace channel holds (real time drops rows when it is full).
+    #[arg(long, hide = true, default_value_t = plant::output::TRACE_CHANNEL_ROWS)]
+    trace_channel_rows: usize,
+    /// Fault injection for tests: the trace writer sleeps this long per row, us.
+    #[arg(long, hide = true, default_value_t = 0)]
+    trace_writer_delay_us: u64,
+    /// No good command within this many ms sends the plant fail-safe.
+    #[arg(long, default_value_t = 100)]
+    watchdog_ms: u64,
+    /// Give up after this long in fail-safe without the controller coming back, ms.
+    #[arg(long, default_value_t = 2000)]
+    failsafe_hold_ms: u64,
+    /// Realtime: the command must be there this long after the step's deadline, us.
+    #[arg(long, default_value_t = 800)]
+    budget_us: u64,
+    /// Realtime: spin the last part of each sleep, us.
+    #[arg(long, default_value_t = 150)]
+    final_spin_us: u64,
+    /// How long to wait for the controller to connect, ms.
+    #[arg(long, default_value_t = 15000)]
+    connect_timeout_ms: u64,
+    /// Plant configuration folder or plant.toml (default: built in).
+    #[arg(long)]
+    plant_config: Option<PathBuf>,
+    /// Runner configuration (SOC correction; default: built in).
+    #[arg(long)]
+    runner_config: Option<PathBuf>,
+    /// The strategy the controller is expected to run. The summary names the strategy the
+    /// controller's commands carry; a different one is warned about on stderr.
+    #[arg(long, value_enum)]
+    strategy: Option<Strategy>,
+    /// Print `connected` and `progress <step> <total>` lines on stdout for an orchestrator.
+    #[arg(long)]
+    progress: bool,
+}
+
+fn main() -> ExitCode {
+    install_termination_handler();
+    shm_transport::quiet_iceoryx2_logs();
+    let args = Args::parse();
+    match run(args) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            let kind = if e.exit_code() == EXIT_BAD_INPUT {
+                "bad input"
+            } else {
+                "fault"
+            };
+            eprintln!("hil-plant: {kind}: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn choose_wait(args: &Args, fifo: bool) -> WaitStrategy {
+    let w = args.wait.resolve(
+        args.pacing == Pacing::Realtime,
+        args.pin_core.is_some() && args.peer_on_other_core,
+    );
+    if fifo && w != WaitStrategy::Event {
+        eprintln!("hil-plant: SCHED_FIFO granted: waiting on events instead of {w} polling");
+        return w.under_fifo();
+    }
+    w
+}
+
+fn options(args: &Args) -> LoopOptions {
+    LoopOptions {
+        pacing: args.pacing,
+        out: Some(args.out.clone()),
+        trace_decimation: args.trace_decimation,
+        trace_channel_rows: args.trace_channel_rows,
+        trace_writer_delay_us: args.trace_writer_delay_us,
+        strict_trace: args.strict_trace,
+        watchdog_ms: args.watchdog_ms,
+        failsafe_hold_ms: args.failsafe_hold_ms,
+        budget_us: args.budget_us,
+        final_spin_us: args.final_spin_us,
+        expected_strategy: args.strategy,
+        log_name: "hil-plant".into(),
+        ..LoopOptions::new(&args.run_id, &args.cycle)
+    }
+}
+
+fn run(args: Args) -> Result<u8, LoopError> {
+    if let Err(e) = ServiceNames::for_run(&args.run_id) {
+        return Err(LoopError::BadInput(format!("--run-id: {e}")));
+    }
+    if args.watchdog_ms == 0 {
+        return Err(LoopError::BadInput(
+            "--watchdog-ms 0: allowed 1 or more".into(),
+        ));
+    }
+    let opts = options(&args);
+    let inputs = RunnerInputs {
+        plant_config: args.plant_config.clone(),
+        runner_config: args.runner_config.clone(),
+        cycle: args.cycle.clone(),
+        t0_s: args.t0,
+        t1_s: args.t1,
+        duration_s: args.duration,
+    };
+    let setup = build_plant(&inputs, &opts)?;
+    let fifo = rt::apply_process_setup("hil-plant", args.pin_core, args.mlock, args.rt_priority)
+        .map_err(LoopError::BadInput)?;
+    let wait = choose_wait(&args, fifo);
+    match shm_transport::cleanup_stale_resources() {
+        Ok((cleaned, failed)) if cleaned + failed > 0 => {
+            eprintln!("hil-plant: removed stale resources of {cleaned} dead node(s), {failed} could not be removed")
+        }
+        Ok(_) => {}
+        Err(e) => eprintln!("hil-plant: stale-resource cleanup skipped: {e}"),
+    }
+    let link = PlantLink::open_plant(&args.run_id, wait).map_err(|e| {
+        LoopError::Fault(format!(
+            "opening the plant end of run '{}': {e}",
+            args.run_id
+        ))
+    })?;
+    let mut lp = ClosedLoop::new(setup, Link::Shm(link), opts)?;
+    let total = lp.total_steps();
+    let progress = Arc::new(AtomicU64::new(0));
+    let stop_progress = Arc::new(AtomicBool::new(false));
+    let mut reporter = None;
+    if lp.connect(Duration::from_millis(args.connect_timeout_ms)) && args.progress {
+        println!("connected");
+        let _ = std::io::stdout().flush();
+        lp = lp.with_progress(progress.clone());
+        let (p, stop) = (progress.clone(), stop_progress.clone());
+        reporter = Some(std::thread::spawn(move || {
+            let mut out = std::io::stdout();
+            while !stop.load(Ordering::Relaxed) {
+                let _ = writeln!(out, "progress {} {}", p.load(Ordering::Relaxed), total);
+                let _ = out.flush();
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }));
+    }
+    while lp.step().is_some() {}
+    let done = lp.runner().step_index();
+    stop_progress.store(true, Ordering::Relaxed);
+    if let Some(h) = reporter {
+        let _ = h.join();
+    }
+    if args.progress {
+        println!("progress {done} {total}");
+    }
+    let outcome = lp.finish()?;
+    let s = &outcome.summary;
+    let what = if s.exit_detail.is_empty() {
+        s.exit_reason.to_string()
+    } else {
+        format!("{}: {}", s.exit_reason, s.exit_detail)
+    };
+    eprintln!(
+        "hil-plant: {what}; {} of {} steps in {:.3} s; summary {}",
+        s.steps,
+        s.total_steps,
+        s.wall_s,
+        args.out.join("summary.json").display()
+    );
+    if outcome.code == 0 && s.failsafe.episodes > 0 {
+        return Ok(EXIT_FAULT);
+    }
+    Ok(outcome.code)
+}

@@ -1,0 +1,622 @@
+//! [`ClosedLoop`]: the step contract, once, for every transport and pacing.
+//!
+//! Step k: publish PlantState k (time-stamped), obtain ControlCommand k within a deadline, hand
+//! it to the runner (which validates it, holds the last good one when it is bad or missing,
+//! goes fail-safe after the watchdog, integrates t_k -> t_{k+1}), then record the step's trace
+//! row into the digest and the trace writer.
+//!
+//! Deadlines: lockstep waits for command k until t_sent + watchdog (a wall-time watchdog; in
+//! fail-safe the world runs at 1 ms per step while waiting); real time releases step k at
+//! t_0 + k * 1 ms and waits until that deadline + the budget, then holds the last command and
+//! counts a late one. Lockstep publishes state k+1 as soon as step k is integrated and does the
+//! bookkeeping of step k (trace row, digest, histograms) while the controller works on k+1.
+//!
+//! Clocks: over shared memory and in real time every step is timed (turnaround, command
+//! delivery, plant step, tick lateness). An in-process lockstep run reads no clock per step
+//! unless asked to ([`LoopOptions::measure_latency`]): its controller answers within the call,
+//! no deadline can pass, and the clock reads would be a tenth of its cost.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use plant::output::{self, Backpressure, LatencyHistogram, TraceOptions, TraceWriter};
+use plant::runner::{
+    ExitReason, Pacing, PlantRunner, RunInfo, RunSummary, RunnerSetup, SocCorrection, Transport,
+    WaitUsed,
+};
+use plant::TraceRow;
+use shm_schema::{Strategy, STEP_NS};
+use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_then_spin_until_ns};
+use shm_transport::signal::{signal_name, termination_signal};
+use shm_transport::{Received, TransportError};
+
+use crate::link::Link;
+use crate::{LoopError, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK};
+
+/// Steps between two dead-peer checks while fail-safe.
+const PEER_CHECK_STEPS: u64 = 20;
+
+/// How a loop runs: everything but the plant, the controller and the transport.
+#[derive(Debug, Clone)]
+pub struct LoopOptions {
+    /// Run id (names the shared-memory services; seeds the run tag).
+    pub run_id: String,
+    /// Cycle name or path, for the summary.
+    pub cycle: String,
+    /// Lockstep or real time.
+    pub pacing: Pacing,
+    /// Run directory; None writes nothing.
+    pub out: Option<PathBuf>,
+    /// Keep every N-th step in trace.csv (1 = full rate, 0 = none).
+    pub trace_decimation: u64,
+    /// Rows the trace channel holds.
+    pub trace_channel_rows: usize,
+    /// Fault injection for tests: the trace writer sleeps this long per row, us.
+    pub trace_writer_delay_us: u64,
+    /// A run that dropped trace rows exits with the fault code.
+    pub strict_trace: bool,
+    /// No good command for this long sends the plant fail-safe, ms.
+    pub watchdog_ms: u64,
+    /// Give up after this long in fail-safe without the controller coming back, ms.
+    pub failsafe_hold_ms: u64,
+    /// Real time: the command must be there this long after the step's release, us.
+    pub budget_us: u64,
+    /// Real time: spin the last part of each sleep, us.
+    pub final_spin_us: u64,
+    /// The strategy the plant expects the controller to run (None: whatever it runs).
+    pub expected_strategy: Option<Strategy>,
+    /// Time every step in process too (latency histograms of an in-process lockstep run).
+    pub measure_latency: bool,
+    /// Name in front of the loop's messages on stderr.
+    pub log_name: String,
+}
+
+impl LoopOptions {
+    /// Lockstep, no files, the server's defaults for everything else.
+    pub fn new(run_id: &str, cycle: &str) -> Self {
+        Self {
+            run_id: run_id.to_string(),
+            cycle: cycle.to_string(),
+            pacing: Pacing::Lockstep,
+            out: None,
+            trace_decimation: 0,
+            trace_channel_rows: output::TRACE_CHANNEL_ROWS,
+            trace_writer_delay_us: 0,
+            strict_trace: false,
+            watchdog_ms: 100,
+            failsafe_hold_ms: 2_000,
+            budget_us: 800,
+            final_spin_us: 150,
+            expected_strategy: None,
+            measure_latency: false,
+            log_name: "hil".to_string(),
+        }
+    }
+
+    /// Consecutive steps without a good command before fail-safe.
+    pub fn watchdog_steps(&self) -> u64 {
+        (self.watchdog_ms * 1_000_000 / STEP_NS).max(1)
+    }
+}
+
+/// What a finished loop hands back.
+#[derive(Debug, Clone)]
+pub struct LoopOutcome {
+    /// The summary (as written to summary.json when there is a run directory).
+    pub summary: RunSummary,
+    /// xxh3-64 of each simulated second's trace rows.
+    pub second_digests: Vec<u64>,
+    /// Process exit code: 0 clean, 1 fault (or dropped rows under `strict_trace`), 130 signal.
+    pub code: u8,
+}
+
+struct Hists {
+    turnaround: LatencyHistogram,
+    command_delivery: LatencyHistogram,
+    plant_step: LatencyHistogram,
+    tick_lateness: LatencyHistogram,
+}
+
+impl Hists {
+    fn new() -> Self {
+        Self {
+            turnaround: LatencyHistogram::new("turnaround"),
+            command_delivery: LatencyHistogram::new("command_delivery"),
+            plant_step: LatencyHistogram::new("plant_step"),
+            tick_lateness: LatencyHistogram::new("tick_lateness"),
+        }
+    }
+
+    fn all(&self) -> [&LatencyHistogram; 4] {
+        [
+            &self.turnaround,
+            &self.command_delivery,
+            &self.plant_step,
+            &self.tick_lateness,
+        ]
+    }
+}
+
+/// The plant, its controller link, pacing, watchdog, fail-safe, trace and books: one run.
+pub struct ClosedLoop {
+    runner: PlantRunner,
+    soc: SocCorrection,
+    link: Link,
+    opts: LoopOptions,
+    info: RunInfo,
+    writer: TraceWriter,
+    hists: Hists,
+    realtime: bool,
+    timed: bool,
+    progress: Option<Arc<AtomicU64>>,
+    started: bool,
+    t_start: u64,
+    tick0: u64,
+    last_good_ns: u64,
+    last_good_step: Option<u64>,
+    failsafe_since_ns: Option<u64>,
+    published: Option<(u64, u64)>,
+    stale: u64,
+    overrun_run: u64,
+    ended: Option<u8>,
+}
+
+impl ClosedLoop {
+    /// A loop over `setup` (plant runner and SOC correction) and `link`, with `opts`. Creates the
+    /// run directory and starts the trace writer when `opts.out` is set.
+    pub fn new(setup: RunnerSetup, link: Link, opts: LoopOptions) -> Result<Self, LoopError> {
+        let RunnerSetup {
+            runner,
+            soc,
+            t0_s,
+            t1_s,
+        } = setup;
+        let realtime = opts.pacing == Pacing::Realtime;
+        let shm = link.is_shm();
+        let decimation = if opts.out.is_some() {
+            opts.trace_decimation
+        } else {
+            0
+        };
+        let writer = match &opts.out {
+            Some(dir) => {
+                output::create_run_dir(dir).map_err(|e| LoopError::Fault(e.to_string()))?;
+                TraceWriter::start_with(
+                    &dir.join("trace.csv"),
+                    &TraceOptions {
+                        decimation,
+                        backpressure: if realtime {
+                            Backpressure::Drop
+                        } else {
+                            Backpressure::Wait
+                        },
+                        t0_s,
+                        channel_rows: opts.trace_channel_rows,
+                        writer_delay_us: opts.trace_writer_delay_us,
+                    },
+                )
+                .map_err(|e| LoopError::Fault(e.to_string()))?
+            }
+            None => TraceWriter::start_with(std::path::Path::new(""), &TraceOptions::new(0))
+                .map_err(|e| LoopError::Fault(e.to_string()))?,
+        };
+        let info = RunInfo {
+            run_id: opts.run_id.clone(),
+            expected_strategy: opts.expected_strategy,
+            pacing: opts.pacing,
+            transport: if shm {
+                Transport::Shm
+            } else {
+                Transport::InProcess
+            },
+            wait: link.wait_strategy().map_or(WaitUsed::None, WaitUsed::from),
+            cycle: opts.cycle.clone(),
+            t0_s,
+            t1_s,
+            trace_decimation: decimation,
+            ..RunInfo::default()
+        };
+        Ok(Self {
+            runner,
+            soc,
+            link,
+            info,
+            writer,
+            hists: Hists::new(),
+            realtime,
+            timed: shm || realtime || opts.measure_latency,
+            progress: None,
+            started: false,
+            t_start: 0,
+            tick0: 0,
+            last_good_ns: 0,
+            last_good_step: None,
+            failsafe_since_ns: None,
+            published: None,
+            stale: 0,
+            overrun_run: 0,
+            ended: None,
+            opts,
+        })
+    }
+
+    /// Stores the number of steps done into `progress` after every step.
+    pub fn with_progress(mut self, progress: Arc<AtomicU64>) -> Self {
+        self.progress = Some(progress);
+        self
+    }
+
+    /// The plant runner.
+    pub fn runner(&self) -> &PlantRunner {
+        &self.runner
+    }
+
+    /// The loop's latency histograms so far (turnaround, command delivery, plant step, tick
+    /// lateness; empty where the run is not timed).
+    pub fn latency(&self) -> [&LatencyHistogram; 4] {
+        self.hists.all()
+    }
+
+    /// The link to the controller.
+    pub fn link(&self) -> &Link {
+        &self.link
+    }
+
+    /// Steps in the slice.
+    pub fn total_steps(&self) -> u64 {
+        self.runner.total_steps()
+    }
+
+    /// Waits for the controller (at once in process) and starts the clock. False when it did not
+    /// connect: the run has ended then, and [`ClosedLoop::finish`] writes what there is.
+    pub fn connect(&mut self, timeout: Duration) -> bool {
+        if self.started {
+            return self.ended.is_none();
+        }
+        if let Err(e) = self.link.wait_for_peer(timeout) {
+            let (reason, code) = match e {
+                TransportError::Interrupted(s) => (
+                    ExitReason::Interrupted(signal_name(s).to_string()),
+                    EXIT_INTERRUPTED,
+                ),
+                _ => (ExitReason::ControllerNotConnected, EXIT_FAULT),
+            };
+            self.end(reason, format!("before step 0: {e}"), code);
+            return false;
+        }
+        if self.realtime && !set_timer_slack_ns(1) {
+            eprintln!(
+                "{}: PR_SET_TIMERSLACK refused; timer wake-ups may be up to 50 us late",
+                self.opts.log_name
+            );
+        }
+        self.started = true;
+        self.t_start = now_ns();
+        // Real-time ticks start 2 ms after connection, so that the first deadline is ahead.
+        self.tick0 = self.t_start + 2 * STEP_NS;
+        self.last_good_ns = self.t_start;
+        true
+    }
+
+    fn end(&mut self, reason: ExitReason, detail: String, code: u8) {
+        self.info.exit_reason = reason;
+        self.info.exit_detail = detail;
+        self.ended = Some(code);
+    }
+
+    #[inline]
+    fn clock(&self) -> u64 {
+        if self.timed {
+            now_ns()
+        } else {
+            0
+        }
+    }
+
+    #[inline]
+    fn publish(&mut self) -> Result<u64, TransportError> {
+        let mut state = self.runner.state();
+        let t = self.clock();
+        state.header.send_time_ns = t;
+        self.link.send(state)?;
+        Ok(t)
+    }
+
+    /// Runs step k; returns its trace row, or None once the run has ended (slice done, signal,
+    /// fault). Never allocates, locks or prints on the nominal path.
+    pub fn step(&mut self) -> Option<TraceRow> {
+        if !self.started && !self.connect(Duration::from_secs(15)) {
+            return None;
+        }
+        loop {
+            if self.ended.is_some() || self.runner.done() {
+                return None;
+            }
+            if let Some(sig) = termination_signal() {
+                let name = signal_name(sig);
+                let k = self.runner.step_index();
+                self.end(
+                    ExitReason::Interrupted(name.to_string()),
+                    format!("{name} received at step {k}"),
+                    EXIT_INTERRUPTED,
+                );
+                return None;
+            }
+            match self.try_step() {
+                Some(row) => return Some(row),
+                None if self.ended.is_some() => return None,
+                // Interrupted while waiting: the top of the loop ends the run.
+                None => continue,
+            }
+        }
+    }
+
+    #[inline]
+    fn try_step(&mut self) -> Option<TraceRow> {
+        let k = self.runner.step_index();
+        let deadline_k = self.tick0 + k * STEP_NS;
+        let t_sent = match self.published.take() {
+            Some((step, t)) if step == k => t,
+            _ => {
+                if self.realtime {
+                    sleep_then_spin_until_ns(deadline_k, self.opts.final_spin_us * 1_000, || {
+                        termination_signal().is_some()
+                    });
+                    self.hists
+                        .tick_lateness
+                        .record(now_ns().saturating_sub(deadline_k));
+                }
+                match self.publish() {
+                    Ok(t) => t,
+                    Err(e) => {
+                        self.end(
+                            ExitReason::TransportError,
+                            format!("sending state {k}: {e}"),
+                            EXIT_FAULT,
+                        );
+                        return None;
+                    }
+                }
+            }
+        };
+        let watchdog_ns = self.opts.watchdog_ms * 1_000_000;
+        let wait_until = if self.realtime {
+            deadline_k + self.opts.budget_us * 1_000
+        } else if self.runner.in_failsafe() {
+            // Fail-safe in lockstep: the world runs at 1 ms per step while waiting.
+            t_sent + STEP_NS
+        } else {
+            t_sent + watchdog_ns
+        };
+        let received = match self.link.receive_command(k, wait_until, &mut self.stale) {
+            Ok(r) => r,
+            Err(e) => {
+                self.end(
+                    ExitReason::TransportError,
+                    format!("receiving command {k}: {e}"),
+                    EXIT_FAULT,
+                );
+                return None;
+            }
+        };
+        let t_exec = self.clock();
+        match received {
+            Received::Sample(cmd) => {
+                if self.timed {
+                    self.hists.turnaround.record(t_exec - t_sent);
+                    if cmd.header.send_time_ns != 0 {
+                        self.hists
+                            .command_delivery
+                            .record(t_exec.saturating_sub(cmd.header.send_time_ns));
+                    }
+                }
+                let was_failsafe = self.runner.in_failsafe();
+                let rejected_before = self.runner.rejections().total();
+                self.runner.apply_command(Some(&cmd));
+                if !self.runner.in_failsafe() && self.runner.rejections().total() == rejected_before
+                {
+                    self.last_good_ns = t_exec;
+                    self.last_good_step = Some(k);
+                    if was_failsafe {
+                        self.failsafe_since_ns = None;
+                        eprintln!(
+                            "{}: good commands resumed at step {k}; fail-safe left",
+                            self.opts.log_name
+                        );
+                    }
+                }
+            }
+            Received::Timeout => {
+                // Lockstep: the wait itself was the watchdog. Real time: the step's budget
+                // passed; the watchdog counts wall time since the last good command (steps do
+                // not measure it while the loop catches up after an overrun).
+                if !self.runner.in_failsafe()
+                    && (!self.realtime || t_exec - self.last_good_ns >= watchdog_ns)
+                {
+                    self.runner.trip_watchdog();
+                }
+                self.runner.apply_command(None);
+            }
+            Received::Interrupted => {
+                // State k is out; the caller's loop ends the run.
+                self.published = Some((k, t_sent));
+                return None;
+            }
+        }
+        let t_stepped = self.clock();
+        let mut send_error = None;
+        if !self.realtime && !self.runner.in_failsafe() && !self.runner.done() {
+            match self.publish() {
+                Ok(t) => self.published = Some((k + 1, t)),
+                Err(e) => send_error = Some(e),
+            }
+        }
+        let row = self.runner.record_step();
+        if self.timed {
+            self.hists.plant_step.record(t_stepped - t_exec);
+        }
+        self.writer.offer(k, &row);
+        if let Some(p) = &self.progress {
+            p.store(k + 1, Ordering::Relaxed);
+        }
+        if let Some(e) = send_error {
+            self.end(
+                ExitReason::TransportError,
+                format!("sending state {}: {e}", k + 1),
+                EXIT_FAULT,
+            );
+            return Some(row);
+        }
+        if self.runner.in_failsafe() {
+            self.watch_failsafe(k);
+        }
+        if self.realtime && now_ns() > deadline_k + STEP_NS {
+            self.info.overruns += 1;
+            self.overrun_run += 1;
+            self.info.longest_overrun_run = self.info.longest_overrun_run.max(self.overrun_run);
+        } else {
+            self.overrun_run = 0;
+        }
+        Some(row)
+    }
+
+    /// Fail-safe bookkeeping: when it began, and whether the controller is gone for good.
+    fn watch_failsafe(&mut self, k: u64) {
+        let now = now_ns();
+        let since = match self.failsafe_since_ns {
+            Some(s) => s,
+            None => {
+                let ms = now.saturating_sub(self.last_good_ns) as f64 / 1e6;
+                self.runner.set_failsafe_detect_ms(ms);
+                eprintln!(
+                    "{}: no good command for {ms:.1} ms (watchdog {} ms): fail-safe from step {k} (t = {:.3} s): LCSV current 0 (Pmax), motor torque 0",
+                    self.opts.log_name,
+                    self.opts.watchdog_ms,
+                    k as f64 * 1e-3
+                );
+                self.failsafe_since_ns = Some(now);
+                now
+            }
+        };
+        let gone = k.is_multiple_of(PEER_CHECK_STEPS) && self.link.peer_gone();
+        let held_ns = now.saturating_sub(since);
+        if gone || held_ns > self.opts.failsafe_hold_ms * 1_000_000 {
+            let detail = format!(
+                "no good command after step {}; fail-safe from step {} for {:.0} ms; {}",
+                self.last_good_step
+                    .map_or("none".to_string(), |s| s.to_string()),
+                self.runner.failsafe_record().start_step.unwrap_or(k),
+                held_ns as f64 / 1e6,
+                if gone {
+                    "the controller's process is gone"
+                } else {
+                    "the controller did not come back within --failsafe-hold-ms"
+                }
+            );
+            self.end(ExitReason::ControllerLost, detail, EXIT_FAULT);
+        }
+    }
+
+    /// Steps to the end of the slice (or until the run ends otherwise) and finishes.
+    pub fn run_to_end(mut self) -> Result<LoopOutcome, LoopError> {
+        while self.step().is_some() {}
+        self.finish()
+    }
+
+    /// Ends the run wherever it stands: flushes the trace, writes the run directory and returns
+    /// the summary with the exit code.
+    pub fn finish(self) -> Result<LoopOutcome, LoopError> {
+        let ClosedLoop {
+            runner,
+            soc,
+            link,
+            opts,
+            mut info,
+            writer,
+            hists,
+            started,
+            t_start,
+            stale,
+            ended,
+            ..
+        } = self;
+        info.wall_s = if started {
+            (now_ns() - t_start) as f64 / 1e9
+        } else {
+            0.0
+        };
+        drop(link);
+        let mut code = ended.unwrap_or(EXIT_OK);
+        let episodes = runner.failsafe_record().episodes;
+        if code == EXIT_OK && episodes > 0 {
+            // The cycle completed, but part of it ran without the controller: not a clean run.
+            eprintln!(
+                "{}: {episodes} fail-safe episode(s) during the run",
+                opts.log_name
+            );
+            code = EXIT_FAULT;
+        }
+        info.stale_commands = stale;
+        if info.overruns > 0 {
+            eprintln!(
+                "{}: {} step(s) overran their 1 ms period (longest run {})",
+                opts.log_name, info.overruns, info.longest_overrun_run
+            );
+        }
+        let stats = writer
+            .finish()
+            .map_err(|e| LoopError::Fault(e.to_string()))?;
+        info.trace_rows_written = stats.written;
+        info.trace_rows_dropped = stats.dropped;
+        if stats.dropped > 0 {
+            let note = format!(
+                "{} of {} trace rows dropped (the writer fell behind the real-time loop)",
+                stats.dropped, stats.offered
+            );
+            eprintln!(
+                "{}: warning: {note}; raise --trace-decimation{}",
+                opts.log_name,
+                if opts.strict_trace {
+                    " (--strict-trace: exit 1)"
+                } else {
+                    ""
+                }
+            );
+            info.exit_detail = if info.exit_detail.is_empty() {
+                note
+            } else {
+                format!("{}; {note}", info.exit_detail)
+            };
+            if opts.strict_trace && code == EXIT_OK {
+                code = EXIT_FAULT;
+            }
+        }
+        let hists = hists.all();
+        for h in &hists {
+            if !h.hist.is_empty() {
+                info.latency.insert(h.name.to_string(), h.figures());
+            }
+        }
+        let summary = match &opts.out {
+            Some(dir) => output::write_run_outputs(dir, &runner, &info, &soc, &hists)
+                .map_err(|e| LoopError::Fault(e.to_string()))?,
+            None => runner.summary(&info, &soc),
+        };
+        if let Some(expected) = opts.expected_strategy {
+            if summary.strategy.is_some_and(|s| s != expected) {
+                eprintln!(
+                    "{}: warning: the plant expected strategy '{expected}' but the controller ran '{}'; the summary names the controller's",
+                    opts.log_name,
+                    summary.strategy_name()
+                );
+            }
+        }
+        Ok(LoopOutcome {
+            summary,
+            second_digests: runner.second_digests(),
+            code,
+        })
+    }
+}

@@ -1,0 +1,125 @@
+//! The one closed loop every command and test stands on.
+//!
+//! ```text
+//!   RunnerInputs ──► plant::RunnerSetup (plant, runner, SOC correction) ─┐
+//!   calibration  ──► controller::Controller ──► Link::InProcess ─────────┤
+//!   run id, wait ──► shm_transport::PlantLink ──► Link::Shm ─────────────┼──► ClosedLoop
+//!   LoopOptions (pacing, watchdog, fail-safe hold, trace, budget) ───────┘     │ step() x N
+//!                                                                               ▼
+//!                                              LoopOutcome { RunSummary, second digests, code }
+//! ```
+//!
+//! [`ClosedLoop`] owns the step contract (state k out, command k in, integrate), pacing
+//! (lockstep or real time), the watchdog and fail-safe, the trace writer, the digests and the
+//! summary; [`Link`] hides whether the controller is in this process or behind iceoryx2. The
+//! `hil-plant` server is a thin main over it, and `hil run`, `compare`, `golden`, `study`,
+//! `bench`, `soak` and the tests call the same loop, so a fix lands once.
+
+#![deny(missing_docs)]
+
+mod core;
+mod link;
+
+use std::path::{Path, PathBuf};
+
+use controller::{Calibration, Controller};
+use plant::runner::{RunnerInputs, RunnerSetup};
+use shm_schema::{ServiceNames, Strategy};
+
+pub use crate::core::{ClosedLoop, LoopOptions, LoopOutcome};
+pub use crate::link::{InProcessPeer, Link};
+pub use plant::runner::{ExitReason, Pacing, RunSummary, Transport, WaitUsed};
+
+/// Exit code of a clean run.
+pub const EXIT_OK: u8 = 0;
+/// Exit code of a run that met a fault (controller lost, transport failure, fail-safe episodes,
+/// dropped trace rows under `--strict-trace`).
+pub const EXIT_FAULT: u8 = 1;
+/// Exit code of bad input (configuration, calibration, cycle, option).
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit code of a run ended by SIGINT or SIGTERM (its summary and trace are written).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// Why a loop could not be built or finished.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    /// A configuration, calibration, cycle or option is unusable: nothing ran.
+    #[error("{0}")]
+    BadInput(String),
+    /// Files could not be written, or the transport could not be opened.
+    #[error("{0}")]
+    Fault(String),
+}
+
+impl LoopError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::BadInput(_) => EXIT_BAD_INPUT,
+            Self::Fault(_) => EXIT_FAULT,
+        }
+    }
+}
+
+/// Loads a controller calibration folder (None: the built-in one).
+pub fn load_calibration(dir: Option<&Path>) -> Result<Calibration, LoopError> {
+    match dir {
+        Some(d) => Calibration::load(d),
+        None => Calibration::builtin(),
+    }
+    .map_err(|e| LoopError::BadInput(e.to_string()))
+}
+
+/// Builds the controller for `strategy` from a calibration.
+pub fn build_controller(cal: Calibration, strategy: Strategy) -> Result<Controller, LoopError> {
+    Controller::try_new(cal, strategy).map_err(|e| LoopError::BadInput(e.to_string()))
+}
+
+/// Builds the plant side from files (configuration, runner configuration, cycle and slice).
+pub fn build_plant(inputs: &RunnerInputs, opts: &LoopOptions) -> Result<RunnerSetup, LoopError> {
+    let tag = ServiceNames::run_tag(&opts.run_id);
+    RunnerSetup::build(inputs, tag, opts.watchdog_steps())
+        .map_err(|e| LoopError::BadInput(e.to_string()))
+}
+
+/// A whole in-process run request: plant inputs, calibration folder, strategy and options.
+#[derive(Debug, Clone)]
+pub struct InProcessSpec {
+    /// Plant configuration, cycle and slice.
+    pub inputs: RunnerInputs,
+    /// Controller calibration folder (None: built in).
+    pub calibration: Option<PathBuf>,
+    /// Line-pressure strategy of the controller.
+    pub strategy: Strategy,
+    /// How the loop runs.
+    pub options: LoopOptions,
+}
+
+impl InProcessSpec {
+    /// The built-in configuration and calibration over `cycle` (`ftp72` or a path), lockstep,
+    /// no files, run id `run_id`.
+    pub fn new(cycle: &str, strategy: Strategy, run_id: &str) -> Self {
+        Self {
+            inputs: RunnerInputs {
+                cycle: cycle.to_string(),
+                ..RunnerInputs::default()
+            },
+            calibration: None,
+            strategy,
+            options: LoopOptions::new(run_id, cycle),
+        }
+    }
+
+    /// Builds the loop: plant, controller and in-process link.
+    pub fn build(&self) -> Result<ClosedLoop, LoopError> {
+        let setup = build_plant(&self.inputs, &self.options)?;
+        let cal = load_calibration(self.calibration.as_deref())?;
+        let ctrl = build_controller(cal, self.strategy)?;
+        ClosedLoop::new(setup, Link::in_process(ctrl), self.options.clone())
+    }
+
+    /// Builds the loop and runs it to the end.
+    pub fn run(&self) -> Result<LoopOutcome, LoopError> {
+        self.build()?.run_to_end()
+    }
+}

@@ -1,0 +1,109 @@
+//! The two ways a state reaches the controller and its command comes back, behind one type.
+//!
+//! Over shared memory the plant publishes state k and waits for command k (bounded by a
+//! deadline); in process, "sending" state k runs the controller's update on it at once and
+//! keeps the answer until the loop asks for command k. Both present the same calls, so the loop
+//! above them is one piece of code and the two transports give the same digest.
+
+use std::time::Duration;
+
+use controller::Controller;
+use shm_schema::{ControlCommand, PlantState};
+use shm_transport::{PlantLink, Received, TransportError, WaitStrategy};
+
+/// The controller as the plant's loop sees it.
+// One per run, held by value in the loop: boxing the larger variant would add a pointer chase
+// to every step for no memory that matters.
+#[allow(clippy::large_enum_variant)]
+pub enum Link {
+    /// The controller in this process.
+    InProcess(InProcessPeer),
+    /// The controller process over iceoryx2.
+    Shm(PlantLink),
+}
+
+/// A controller called directly, holding the answer to the last state it was given.
+pub struct InProcessPeer {
+    controller: Controller,
+    pending: Option<ControlCommand>,
+}
+
+impl InProcessPeer {
+    /// Wraps a controller.
+    pub fn new(controller: Controller) -> Self {
+        Self {
+            controller,
+            pending: None,
+        }
+    }
+
+    /// The controller, for its counters.
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+}
+
+impl Link {
+    /// A link to `controller` in this process.
+    pub fn in_process(controller: Controller) -> Self {
+        Self::InProcess(InProcessPeer::new(controller))
+    }
+
+    /// True for a link over shared memory.
+    pub fn is_shm(&self) -> bool {
+        matches!(self, Self::Shm(_))
+    }
+
+    /// The wait strategy of a shared-memory link.
+    pub fn wait_strategy(&self) -> Option<WaitStrategy> {
+        match self {
+            Self::InProcess(_) => None,
+            Self::Shm(l) => Some(l.wait_strategy()),
+        }
+    }
+
+    /// Waits for the controller to connect (in process: at once).
+    pub fn wait_for_peer(&mut self, timeout: Duration) -> Result<(), TransportError> {
+        match self {
+            Self::InProcess(_) => Ok(()),
+            Self::Shm(l) => l.wait_for_peer(timeout),
+        }
+    }
+
+    /// Hands state k to the controller.
+    #[inline]
+    pub fn send(&mut self, state: PlantState) -> Result<(), TransportError> {
+        match self {
+            Self::InProcess(p) => {
+                p.pending = Some(p.controller.update(&state));
+                Ok(())
+            }
+            Self::Shm(l) => l.send(state),
+        }
+    }
+
+    /// The answer to step `step`, waiting until `deadline_ns` over shared memory.
+    #[inline]
+    pub fn receive_command(
+        &mut self,
+        step: u64,
+        deadline_ns: u64,
+        stale: &mut u64,
+    ) -> Result<Received<ControlCommand>, TransportError> {
+        match self {
+            Self::InProcess(p) => Ok(match p.pending.take() {
+                Some(c) => Received::Sample(c),
+                None => Received::Timeout,
+            }),
+            Self::Shm(l) => l.receive_command(step, deadline_ns, stale),
+        }
+    }
+
+    /// True once the controller's process is gone (never in process). Not for every step.
+    pub fn peer_gone(&self) -> bool {
+        match self {
+            Self::InProcess(_) => false,
+            Self::Shm(l) => l.peer_gone(),
+        }
+    }
+}
