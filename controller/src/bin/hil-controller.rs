@@ -16,7 +16,7 @@ use shm_schema::{ServiceNames, Strategy, SCHEMA_VERSION};
 use shm_transport::clock::now_ns;
 use shm_transport::rt;
 use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
-use shm_transport::{ControllerLink, Received, WaitStrategy};
+use shm_transport::{ControllerLink, Received, WaitChoice, WaitStrategy};
 
 const EXIT_FAULT: u8 = 1;
 const EXIT_BAD_INPUT: u8 = 2;
@@ -29,12 +29,12 @@ struct Args {
     /// Run id; namespaces the iceoryx2 services.
     #[arg(long)]
     run_id: String,
-    /// Line-pressure strategy: existing or optimal.
-    #[arg(long, default_value = "existing")]
-    strategy: String,
-    /// spin, yield or event; auto: event in realtime, spin when pinned apart, else yield.
-    #[arg(long, default_value = "auto")]
-    wait: String,
+    /// Line-pressure strategy.
+    #[arg(long, value_enum, default_value_t = Strategy::Existing)]
+    strategy: Strategy,
+    /// How to wait for states (auto: event in realtime, spin when pinned apart, else yield).
+    #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
+    wait: WaitChoice,
     /// The plant paces in real time (lets auto choose event waits).
     #[arg(long)]
     realtime: bool,
@@ -105,12 +105,7 @@ fn run(args: &Args) -> Result<u8, Failure> {
     if let Err(e) = ServiceNames::for_run(&args.run_id) {
         return Err(bad(anyhow::anyhow!("--run-id: {e}")));
     }
-    let strategy = Strategy::parse(&args.strategy).ok_or_else(|| {
-        bad(anyhow::anyhow!(
-            "--strategy '{}': allowed existing or optimal",
-            args.strategy
-        ))
-    })?;
+    let strategy = args.strategy;
     let cal = match &args.calibration {
         Some(dir) => Calibration::load(dir),
         None => Calibration::builtin(),
@@ -125,17 +120,10 @@ fn run(args: &Args) -> Result<u8, Failure> {
         args.rt_priority,
     )
     .map_err(|e| bad(anyhow::anyhow!(e)))?;
-    let mut wait = match args.wait.as_str() {
-        "auto" => shm_transport::choose_wait(
-            args.realtime,
-            args.pin_core.is_some() && args.peer_on_other_core,
-        ),
-        s => WaitStrategy::parse(s).ok_or_else(|| {
-            bad(anyhow::anyhow!(
-                "--wait '{s}': allowed spin, yield, event or auto"
-            ))
-        })?,
-    };
+    let mut wait = args.wait.resolve(
+        args.realtime,
+        args.pin_core.is_some() && args.peer_on_other_core,
+    );
     if fifo && wait != WaitStrategy::Event {
         eprintln!(
             "hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling"
