@@ -16,26 +16,26 @@
 //! runner rejects such commands before they arrive), and a state that goes non-finite is reset
 //! to rest, flagged and counted.
 
-use shm_schema::{ControlCommand, HpcuMode, ModeClutchState, PlantState, MAX_ELEMENTS, STEP_S};
+use shm_schema::{ControlCommand, ModeClutchState, PlantState, MAX_ELEMENTS, STEP_S};
 
 use crate::battery::{Battery, BatteryState};
 use crate::config::{ConfigError, PlantConfig};
 use crate::cycle::Cycle;
 use crate::driver::{Driver, DriverState};
-use crate::drivetrain::{
-    self, ChainInput, ChainState, ChainTolerances, GEARBOX, GROUND, MODE_CLUTCH,
-};
+use crate::drivetrain::{self, ChainState, ChainTolerances, GEARBOX, GROUND, MODE_CLUTCH};
 use crate::engine::{Engine, EngineStateVars};
-use crate::hydraulics::{Hydraulics, HydraulicsInput, HydraulicsOutput};
+use crate::hydraulics::{Hydraulics, HydraulicsOutput};
 use crate::isg::Isg;
 use crate::mode_clutch::PressureFollower;
 use crate::motor::{Motor, RAD_S_PER_RPM};
-use crate::totals::{SlipEvent, Totals};
+use crate::totals::Totals;
 use crate::trace::TraceRow;
 use crate::transmission::dynamics::{ElementData, Transmission};
 use crate::transmission::shift::{self, ShiftState};
 use crate::transmission::GearTrain;
 use crate::vehicle::VehicleParams;
+
+mod stages;
 
 /// Pa per bar.
 const PA_PER_BAR: f64 = 1.0e5;
@@ -385,259 +385,40 @@ impl Plant {
     }
 
     /// Integrates one step t_k -> t_{k+1} with `cmd`. Never panics, never allocates.
+    ///
+    /// The stages run in the order of the module docs, one method each (module `stages`).
     pub fn step(&mut self, cmd: &ControlCommand) {
-        let dt = self.dt_s;
         let c = sanitize(cmd);
-        let t = self.k as f64 * dt;
+        let t = self.k as f64 * self.dt_s;
         let w0 = self.chain.speed_rad_s;
-        let mut fault = 0u32;
 
         // 1. Hydraulics.
-        self.hyd = self.hydraulics.step(
-            &HydraulicsInput {
-                lcsv_current_a: c.lcsv_current_a,
-                input_speed_rad_s: w0[1],
-                eop_speed_cmd_rad_s: c.eop_speed_rad_s,
-            },
-            dt,
-        );
-        let line = self.hyd.line_pressure_pa;
-
+        let line = self.step_hydraulics(&c, w0);
         // 2. Pressures.
-        self.transmission.step_pressures(
-            &mut self.element_pressure_pa,
-            &mut self.element_stroke,
-            &c.element_pressure_pa,
-            line,
-        );
-        self.mode_clutch_pressure_pa = self.mode_clutch_follower.step_piston(
-            self.mode_clutch_pressure_pa,
-            &mut self.mode_clutch_stroke,
-            c.mode_clutch_pressure_pa,
-            line,
-            self.mode_clutch.kiss_pressure_pa,
-        );
-
+        self.step_pressures(&c, line);
         // 3. Gearbox coupling.
-        let gb = shift::coupling(&self.transmission, &self.shift, &self.element_pressure_pa);
-        let cap_mc = self.mode_clutch.capacity_nm(self.mode_clutch_pressure_pa);
-
+        let cpl = self.gearbox_coupling();
         // 4. Torques.
-        let eng = self
-            .engine
-            .output(&self.engine_state, c.engine_torque_nm, w0[0]);
-        let isg = self.isg.step(c.isg_torque_nm, w0[0]);
-        let mut mot = self.motor.step(c.motor_torque_nm, w0[1]);
-        let [ocv_v, r_ohm, p_dis, p_chg] = self.battery_now;
-        let p_other = isg.electric_power_w + self.hyd.eop_electric_power_w;
-        if mot.electric_power_w > 0.0 && mot.electric_power_w + p_other > p_dis {
-            let scale = ((p_dis - p_other) / mot.electric_power_w).clamp(0.0, 1.0);
-            mot = self.motor.step(mot.torque_nm * scale, w0[1]);
-        } else if mot.electric_power_w < 0.0 && mot.electric_power_w + p_other < -p_chg {
-            let scale = ((-p_chg - p_other) / mot.electric_power_w).clamp(0.0, 1.0);
-            mot = self.motor.step(mot.torque_nm * scale, w0[1]);
-        }
-        let v0 = self.vehicle.speed_mps(w0[2]);
-        let road = self.vehicle.road_load(v0, self.cycle.grade_at(t));
-        let brake_nm = c
-            .friction_brake_torque_nm
-            .clamp(0.0, self.vehicle.max_friction_brake_torque_nm);
-        let t_aero = self.vehicle.force_to_output_torque(road.aero_n);
-        let t_grade = self.vehicle.force_to_output_torque(road.grade_n);
-        let t_roll = self.vehicle.force_to_output_torque(road.rolling_n);
-        let t_brake = brake_nm / self.vehicle.final_drive_ratio;
-        let drag =
-            self.hyd.mop_torque_nm * (w0[1] / self.drag_regularization_rad_s).clamp(-1.0, 1.0);
-
+        let tq = self.torques(&c, w0, t);
         // 5. Drivetrain.
-        let inertia = [
-            self.engine.inertia_kgm2() + self.isg.inertia_kgm2(),
-            self.motor.inertia_kgm2 + gb.reflected_inertia_kgm2,
-            self.vehicle.output_inertia_kgm2(),
-        ];
-        if inertia[1] != self.input_inertia_kgm2 {
-            self.totals.energy.inertia_change_j +=
-                0.5 * (inertia[1] - self.input_inertia_kgm2) * w0[1] * w0[1];
-            self.input_inertia_kgm2 = inertia[1];
-        }
-        if gb.ratio != self.gearbox_ratio {
-            let slip = w0[1] - gb.ratio * w0[2];
-            if self.chain.locked[GEARBOX] && slip.abs() > self.tol.slip_rad_s {
-                self.chain.locked[GEARBOX] = false;
-                self.chain.direction[GEARBOX] = slip.signum();
-            }
-            self.gearbox_ratio = gb.ratio;
-        }
-        if cap_mc <= 0.0 {
-            self.chain.locked[MODE_CLUTCH] = false;
-        }
-        let inp = ChainInput {
-            inertia_kgm2: inertia,
-            torque_nm: [
-                eng.torque_nm + isg.torque_nm,
-                mot.torque_nm - drag,
-                -(t_aero + t_grade),
-            ],
-            ratio: [1.0, gb.ratio, 1.0],
-            capacity_nm: [cap_mc, gb.capacity_nm, t_roll + t_brake],
-        };
-        let out = drivetrain::step(&inp, &mut self.chain, dt, &self.tol);
-        let mut engine_stop_j = 0.0;
-        if self.chain.speed_rad_s[0] < 0.0 && !self.chain.locked[MODE_CLUTCH] {
-            let w = self.chain.speed_rad_s[0];
-            engine_stop_j = 0.5 * inertia[0] * w * w;
-            self.chain.speed_rad_s[0] = 0.0;
-        }
-        // Shafts creeping to rest (drag ramps make the decay exponential) end at zero rather
-        // than in subnormal numbers; the last kinetic energy goes to the drag that stopped them.
-        let mut rest_j = [0.0; drivetrain::BODIES];
-        for (i, w) in self.chain.speed_rad_s.iter_mut().enumerate() {
-            if *w != 0.0 && w.abs() < self.rest_speed_rad_s {
-                rest_j[i] = 0.5 * inertia[i] * *w * *w;
-                *w = 0.0;
-            }
-        }
-
+        let mo = self.step_drivetrain(&cpl, &tq, w0);
         // 6. Battery.
-        let p_batt = mot.electric_power_w + isg.electric_power_w + self.hyd.eop_electric_power_w;
-        let bo = self
-            .battery
-            .step_at(&mut self.battery_state, p_batt, dt, ocv_v, r_ohm);
-        self.refresh_battery();
-
-        // 7. Books.
-        let wm = out.mean_speed_rad_s;
-        let fuel_g = eng.fuel_rate_g_s * dt;
-        let fuel_j = fuel_g * self.engine.lhv_j_per_g();
-        let engine_work = eng.torque_nm * wm[0] * dt;
-        let isg_work = isg.torque_nm * wm[0] * dt;
-        let motor_work = mot.torque_nm * wm[1] * dt;
-        let ground = out.dissipated_j[GROUND];
-        let brake_share = if t_brake + t_roll > 0.0 {
-            t_brake / (t_brake + t_roll)
-        } else {
-            0.0
-        };
-        {
-            let e = &mut self.totals.energy;
-            e.fuel_j += fuel_j;
-            e.engine_work_j += engine_work;
-            e.engine_loss_j += fuel_j - engine_work + engine_stop_j + rest_j[0];
-            e.isg_work_j += isg_work;
-            e.isg_loss_j += isg.electric_power_w * dt - isg_work;
-            e.motor_work_j += motor_work;
-            e.motor_loss_j += mot.electric_power_w * dt - motor_work;
-            e.mop_j += drag * wm[1] * dt + rest_j[1];
-            e.eop_j += self.hyd.eop_electric_power_w * dt;
-            e.aero_j += t_aero * wm[2] * dt;
-            e.grade_j += t_grade * wm[2] * dt;
-            e.brake_j += ground * brake_share;
-            e.rolling_j += ground * (1.0 - brake_share) + rest_j[2];
-            e.mode_clutch_slip_j += out.dissipated_j[MODE_CLUTCH];
-            e.gearbox_slip_j += out.dissipated_j[GEARBOX];
-            e.battery_chemical_j += bo.chemical_power_w * dt;
-            e.battery_loss_j += bo.loss_w * dt;
-            e.battery_terminal_j += bo.terminal_power_w * dt;
-        }
-        self.totals.fuel_g += fuel_g;
-        self.totals.distance_km += self.vehicle.speed_mps(wm[2]) * dt / M_PER_KM;
-
-        // Transitions and events.
-        self.engine.transition(
-            &mut self.engine_state,
-            c.engine_run == 1,
-            isg.torque_nm,
-            self.chain.speed_rad_s[0],
-        );
-        let ev = shift::update(
-            &self.transmission,
-            &mut self.shift,
-            c.gear_cmd,
-            &self.element_pressure_pa,
-            self.chain.locked[GEARBOX],
-        );
-        if ev.completed {
-            self.totals.shifts += 1;
-        }
-        let t1 = (self.k + 1) as f64 * dt;
-        let mut slip_flags = 0u32;
-        let gear_slipping = gb.holding && self.shift.gear != 0 && !self.chain.locked[GEARBOX];
-        if gear_slipping {
-            slip_flags |= 1 << gb.limiting_slot;
-            if !self.gear_slipping {
-                self.totals.record_slip(SlipEvent {
-                    time_s: t1,
-                    step: self.k + 1,
-                    element: gb.limiting_slot as u32,
-                    gear: self.shift.gear,
-                });
-            }
-        }
-        self.gear_slipping = gear_slipping;
-        // The mode clutch should hold once it has locked in HEV with its full apply pressure
-        // commanded (the command at or above the line pressure asked for); slipping while the
-        // HPCU still ramps it is engagement, not a slip event.
-        let hev = HpcuMode::from_u32(c.hpcu_mode) == HpcuMode::Hev;
-        let fully_applied = c.mode_clutch_pressure_pa >= c.line_pressure_target_pa;
-        if !hev || !fully_applied {
-            self.mode_clutch_held_in_hev = false;
-        } else if self.chain.locked[MODE_CLUTCH] {
-            self.mode_clutch_held_in_hev = true;
-        }
-        let mc_slipping = self.mode_clutch_held_in_hev && !self.chain.locked[MODE_CLUTCH];
-        if mc_slipping {
-            slip_flags |= 1 << SlipEvent::MODE_CLUTCH;
-            if !self.mode_clutch_slipping {
-                self.totals.record_slip(SlipEvent {
-                    time_s: t1,
-                    step: self.k + 1,
-                    element: SlipEvent::MODE_CLUTCH,
-                    gear: self.shift.gear,
-                });
-            }
-        }
-        self.mode_clutch_slipping = mc_slipping;
-        if slip_flags != 0 {
-            self.totals.slip_steps += 1;
-        }
-        if let Some(prev) = self.prev_mode {
-            if prev != c.hpcu_mode {
-                self.totals.mode_changes += 1;
-            }
-        }
-        self.prev_mode = Some(c.hpcu_mode);
-
-        // Non-finite state: reset to rest, flag and count.
-        let finite = self.chain.speed_rad_s.iter().all(|v| v.is_finite())
-            && self.battery_state.soc.is_finite()
-            && self.element_pressure_pa.iter().all(|v| v.is_finite())
-            && self.mode_clutch_pressure_pa.is_finite();
-        if !finite {
-            fault |= PlantState::FAULT_NONFINITE_STATE;
-            self.totals.nonfinite_steps += 1;
-            self.chain = ChainState::default();
-            if !self.battery_state.soc.is_finite() {
-                self.battery_state = self.battery.initial_state();
-                self.refresh_battery();
-            }
-            self.element_pressure_pa = [0.0; MAX_ELEMENTS];
-            self.mode_clutch_pressure_pa = 0.0;
-        }
-
+        let bat = self.step_battery(&tq);
+        // 7. Books, transitions and events, non-finite check.
+        self.book_energy(&tq, &mo, &bat);
+        let slip_flags = self.transitions_and_events(&c, &cpl, &tq);
+        let fault = self.reset_if_nonfinite();
         // 8. Driver for t_{k+1}.
-        let v1 = self.vehicle.speed_mps(self.chain.speed_rad_s[2]);
-        self.accel_mps2 = (v1 - v0) / dt;
-        self.driver
-            .step(&mut self.driver_state, &self.cycle, t1, v1, dt);
+        self.step_driver(&tq);
 
         self.last = LastStep {
-            engine_torque_nm: eng.torque_nm,
-            motor_torque_nm: mot.torque_nm,
-            isg_torque_nm: isg.torque_nm,
-            brake_torque_nm: brake_nm,
-            input_torque_nm: out.coupling_torque_nm[GEARBOX],
-            battery_power_w: p_batt,
-            mop_power_w: drag * wm[1],
+            engine_torque_nm: tq.eng.torque_nm,
+            motor_torque_nm: tq.mot.torque_nm,
+            isg_torque_nm: tq.isg.torque_nm,
+            brake_torque_nm: tq.brake_nm,
+            input_torque_nm: mo.out.coupling_torque_nm[GEARBOX],
+            battery_power_w: bat.power_w,
+            mop_power_w: tq.drag * mo.out.mean_speed_rad_s[1],
             eop_power_w: self.hyd.eop_electric_power_w,
             line_pressure_cmd_pa: c.line_pressure_target_pa,
             hpcu_mode: c.hpcu_mode,
@@ -649,6 +430,6 @@ impl Plant {
         self.totals.steps = self.k;
         self.totals.soc_end = self.battery_state.soc;
         self.totals.energy.kinetic_end_j =
-            drivetrain::chain_kinetic_energy_j(&inertia, &self.chain);
+            drivetrain::chain_kinetic_energy_j(&mo.inertia, &self.chain);
     }
 }
