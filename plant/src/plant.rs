@@ -12,6 +12,9 @@
 //! 7. books, events (slip, shifts, mode changes), engine state and shift phase transitions;
 //! 8. driver: pedals for t_{k+1}.
 //!
+//! Each stage is one method in `plant/stages.rs`, with its unit tests; `step` runs them in
+//! this order and keeps what the sensors and the trace report.
+//!
 //! The step neither allocates nor fails: non-finite command fields count as zero here (the
 //! runner rejects such commands before they arrive), and a state that goes non-finite is reset
 //! to rest, flagged and counted.

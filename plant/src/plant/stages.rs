@@ -41,7 +41,7 @@ pub(super) struct Couplings {
 }
 
 /// Stage 4: actuator torques and road loads at the speeds of t_k.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub(super) struct Torques {
     /// Engine brake torque and fuel rate.
     pub eng: EngineOutput,
@@ -409,5 +409,273 @@ impl Plant {
         self.accel_mps2 = (v1 - tq.v0) / dt;
         self.driver
             .step(&mut self.driver_state, &self.cycle, t1, v1, dt);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlantConfig;
+    use crate::cycle::Cycle;
+    use crate::hydraulics::lcsv_current_for_line_pressure_a;
+
+    /// Launch from 2 s to 50 km/h at 22 s, cruise, stop at 55 s.
+    const CYCLE_CSV: &str = "time_s,speed_kmh\n0,0\n2,0\n22,50\n40,50\n55,0\n60,0\n";
+
+    fn plant() -> Plant {
+        let cfg = PlantConfig::builtin().expect("built-in configuration");
+        let cycle = Cycle::from_csv_str(CYCLE_CSV, "stages").expect("cycle");
+        Plant::new(&cfg, cycle).expect("plant")
+    }
+
+    fn at_rest() -> [f64; drivetrain::BODIES] {
+        [0.0; drivetrain::BODIES]
+    }
+
+    #[test]
+    fn hydraulics_zero_lcsv_current_asks_for_the_maximum_line_pressure() {
+        let cfg = PlantConfig::builtin().unwrap();
+        let mut p = plant();
+        let p_max = p.hydraulics.regulator().p_max_pa;
+        let c = ControlCommand::default();
+        let line = p.step_hydraulics(&c, at_rest());
+        assert_eq!(p.hyd.line_pressure_cmd_pa, p_max);
+        assert_eq!(line, p.hyd.line_pressure_pa);
+        // A current for half of it (normal-high solenoid) asks for half.
+        let c = ControlCommand {
+            lcsv_current_a: lcsv_current_for_line_pressure_a(&cfg.hydraulics, 0.5 * p_max),
+            ..ControlCommand::default()
+        };
+        p.step_hydraulics(&c, at_rest());
+        let half = p.hyd.line_pressure_cmd_pa;
+        assert!(
+            (half - 0.5 * p_max).abs() < 1.0e-3 * p_max,
+            "{half} vs {p_max}"
+        );
+    }
+
+    #[test]
+    fn pressures_follow_their_commands_capped_by_line_pressure() {
+        let mut p = plant();
+        let line = 8.0e5;
+        let mut c = ControlCommand::default();
+        c.element_pressure_pa[0] = 2.0 * line;
+        c.mode_clutch_pressure_pa = 2.0 * line;
+        for _ in 0..2000 {
+            p.step_pressures(&c, line);
+        }
+        for got in [p.element_pressure_pa[0], p.mode_clutch_pressure_pa] {
+            assert!(got <= line && got > 0.99 * line, "{got} vs line {line}");
+        }
+        // An element not commanded stays empty.
+        assert_eq!(p.element_pressure_pa[1], 0.0);
+    }
+
+    #[test]
+    fn gearbox_coupling_of_the_initial_gear_holds_with_its_ratio_once_pressurised() {
+        let mut p = plant();
+        let ratio = p
+            .transmission
+            .gear(p.shift.gear)
+            .expect("initial gear")
+            .ratio;
+        let empty = p.gearbox_coupling();
+        assert_eq!(empty.gb.ratio, ratio);
+        assert!(empty.gb.holding);
+        assert_eq!(empty.gb.capacity_nm, 0.0);
+        assert_eq!(empty.cap_mc, 0.0);
+        p.element_pressure_pa = [10.0e5; MAX_ELEMENTS];
+        p.mode_clutch_pressure_pa = 10.0e5;
+        let full = p.gearbox_coupling();
+        assert_eq!(full.gb.ratio, ratio);
+        assert!(full.gb.capacity_nm > 0.0);
+        assert_eq!(full.cap_mc, p.mode_clutch.capacity_nm(10.0e5));
+        assert!(full.cap_mc > 0.0);
+    }
+
+    #[test]
+    fn torques_scale_the_motor_back_to_the_battery_discharge_limit() {
+        let mut p = plant();
+        let w0 = [0.0, 200.0, 20.0];
+        let c = ControlCommand {
+            motor_torque_nm: 150.0,
+            ..ControlCommand::default()
+        };
+        // Limits far above the motor's: its torque as commanded.
+        p.battery_now[2] = 1.0e9;
+        p.battery_now[3] = 1.0e9;
+        let free = p.torques(&c, w0, 0.0);
+        assert_eq!(free.mot, p.motor.step(150.0, 200.0));
+        let p_dis = 0.25 * free.mot.electric_power_w;
+        p.battery_now[2] = p_dis;
+        let limited = p.torques(&c, w0, 0.0);
+        let p_other = limited.isg.electric_power_w + p.hyd.eop_electric_power_w;
+        let drawn = limited.mot.electric_power_w + p_other;
+        // The torque is scaled by the share of the limit left after the ISG and EOP.
+        let scale = (p_dis - p_other) / free.mot.electric_power_w;
+        assert_eq!(limited.mot, p.motor.step(150.0 * scale, 200.0));
+        assert!(limited.mot.torque_nm < 0.5 * free.mot.torque_nm);
+        assert!(
+            drawn <= p_dis && drawn > 0.5 * p_dis,
+            "{drawn} W vs {p_dis} W"
+        );
+        // Regeneration is scaled back to the charge limit the same way.
+        let c = ControlCommand {
+            motor_torque_nm: -150.0,
+            ..ControlCommand::default()
+        };
+        let free = p.torques(&c, w0, 0.0);
+        p.battery_now[3] = -0.25 * free.mot.electric_power_w;
+        let limited = p.torques(&c, w0, 0.0);
+        assert!(limited.mot.torque_nm > 0.5 * free.mot.torque_nm);
+        // Brakes are clamped to what the friction brakes can do.
+        let c = ControlCommand {
+            friction_brake_torque_nm: 1.0e9,
+            ..ControlCommand::default()
+        };
+        let t = p.torques(&c, w0, 0.0);
+        assert_eq!(t.brake_nm, p.vehicle.max_friction_brake_torque_nm);
+        assert_eq!(t.t_brake, t.brake_nm / p.vehicle.final_drive_ratio);
+    }
+
+    #[test]
+    fn drivetrain_puts_creeping_and_backwards_engines_to_rest_and_books_the_energy() {
+        let mut p = plant();
+        let cpl = p.gearbox_coupling();
+        let tq = Torques::default();
+        let w = 0.5 * p.rest_speed_rad_s;
+        p.chain.speed_rad_s[0] = w;
+        let mo = p.step_drivetrain(&cpl, &tq, p.chain.speed_rad_s);
+        assert_eq!(p.chain.speed_rad_s[0], 0.0);
+        assert!(!p.chain.locked[MODE_CLUTCH], "no mode clutch capacity");
+        let want = 0.5 * mo.inertia[0] * w * w;
+        assert!(
+            (mo.rest_j[0] - want).abs() <= 1.0e-9 * want,
+            "{} vs {want}",
+            mo.rest_j[0]
+        );
+        assert_eq!(mo.engine_stop_j, 0.0);
+
+        p.chain.speed_rad_s[0] = -10.0;
+        let mo = p.step_drivetrain(&cpl, &tq, p.chain.speed_rad_s);
+        assert_eq!(p.chain.speed_rad_s[0], 0.0);
+        assert!(mo.engine_stop_j > 0.4 * mo.inertia[0] * 100.0);
+    }
+
+    #[test]
+    fn battery_supplies_motor_isg_and_eop_and_refreshes_its_limits() {
+        let mut p = plant();
+        let soc0 = p.battery_state.soc;
+        let limits0 = p.battery_now;
+        let mut tq = Torques::default();
+        tq.mot.electric_power_w = 20.0e3;
+        tq.isg.electric_power_w = 1.0e3;
+        let bat = p.step_battery(&tq);
+        assert_eq!(bat.power_w, 21.0e3 + p.hyd.eop_electric_power_w);
+        let delivered = bat.out.terminal_power_w;
+        assert!(
+            (delivered - bat.power_w).abs() < 1.0e-9 * bat.power_w,
+            "{delivered} W"
+        );
+        assert!(p.battery_state.soc < soc0);
+        let (e, _) = p.battery.ocv_and_resistance(p.battery_state.soc);
+        assert_eq!(p.battery_now[0], e);
+        assert_ne!(p.battery_now, limits0);
+    }
+
+    #[test]
+    fn books_fuel_energy_is_fuel_mass_times_lhv_and_ground_loss_splits_by_torque() {
+        let mut p = plant();
+        let mut tq = Torques::default();
+        tq.eng.fuel_rate_g_s = 2.0;
+        tq.t_brake = 3.0;
+        tq.t_roll = 1.0;
+        let mut mo = Motion {
+            inertia: [1.0; drivetrain::BODIES],
+            out: ChainOutput::default(),
+            engine_stop_j: 0.0,
+            rest_j: [0.0; drivetrain::BODIES],
+        };
+        mo.out.dissipated_j[GROUND] = 8.0;
+        let bat = BatteryStep {
+            power_w: 0.0,
+            out: BatteryOutput::default(),
+        };
+        p.book_energy(&tq, &mo, &bat);
+        let fuel_g = 2.0 * p.dt_s;
+        assert_eq!(p.totals.fuel_g, fuel_g);
+        assert_eq!(p.totals.energy.fuel_j, fuel_g * p.engine.lhv_j_per_g());
+        assert_eq!(p.totals.energy.brake_j, 6.0);
+        assert_eq!(p.totals.energy.rolling_j, 2.0);
+    }
+
+    #[test]
+    fn events_record_a_slip_once_per_episode() {
+        let mut p = plant();
+        let mut cpl = p.gearbox_coupling();
+        cpl.gb.holding = true;
+        cpl.gb.limiting_slot = 1;
+        let c = ControlCommand {
+            gear_cmd: p.shift.gear,
+            ..ControlCommand::default()
+        };
+        let tq = Torques::default();
+        p.chain.locked[GEARBOX] = false;
+        for _ in 0..3 {
+            assert_eq!(p.transitions_and_events(&c, &cpl, &tq), 1 << 1);
+        }
+        assert_eq!(p.totals.slip_events, 1);
+        assert_eq!(p.totals.slip_steps, 3);
+        assert_eq!(p.totals.slip_log[0].step, p.k + 1);
+        assert_eq!(p.totals.slip_log[0].element, 1);
+        p.chain.locked[GEARBOX] = true;
+        assert_eq!(p.transitions_and_events(&c, &cpl, &tq), 0);
+        p.chain.locked[GEARBOX] = false;
+        p.transitions_and_events(&c, &cpl, &tq);
+        assert_eq!(p.totals.slip_events, 2);
+        assert_eq!(p.totals.slip_steps, 4);
+        assert_eq!(p.totals.mode_changes, 0);
+    }
+
+    #[test]
+    fn nonfinite_check_resets_to_rest_flags_and_counts() {
+        let mut p = plant();
+        p.chain.speed_rad_s = [10.0, 20.0, 5.0];
+        assert_eq!(p.reset_if_nonfinite(), 0);
+        assert_eq!(p.chain.speed_rad_s, [10.0, 20.0, 5.0]);
+        p.chain.speed_rad_s[1] = f64::NAN;
+        assert_eq!(p.reset_if_nonfinite(), PlantState::FAULT_NONFINITE_STATE);
+        assert_eq!(p.chain.speed_rad_s, [0.0; drivetrain::BODIES]);
+        assert_eq!(p.totals.nonfinite_steps, 1);
+    }
+
+    #[test]
+    fn driver_pedals_follow_the_cycle() {
+        let mut p = plant();
+        // Standing still before the launch: brake held, no throttle.
+        p.k = 999;
+        p.step_driver(&Torques::default());
+        assert_eq!(p.driver_state.target_speed_mps, 0.0);
+        assert_eq!(p.driver_state.accel_pedal, 0.0);
+        assert!(p.driver_state.brake_pedal > 0.0);
+        // Mid-launch at rest: the target is the cycle's and the driver presses the throttle.
+        p.k = 9999;
+        p.step_driver(&Torques::default());
+        let t1 = 10.0;
+        assert_eq!(p.driver_state.target_speed_mps, p.cycle.speed_at_mps(t1));
+        assert!(p.driver_state.accel_pedal > 0.0);
+        assert_eq!(p.driver_state.brake_pedal, 0.0);
+        // Well above the target: the driver brakes, and the acceleration is (v1 - v0) / dt.
+        let v = 30.0;
+        p.chain.speed_rad_s[2] = p.vehicle.output_speed_rad_s(v);
+        let tq = Torques {
+            v0: v,
+            ..Torques::default()
+        };
+        p.step_driver(&tq);
+        assert_eq!(p.driver_state.accel_pedal, 0.0);
+        assert!(p.driver_state.brake_pedal > 0.0);
+        let v1 = p.vehicle.speed_mps(p.chain.speed_rad_s[2]);
+        assert_eq!(p.accel_mps2, (v1 - v) / p.dt_s);
     }
 }
