@@ -134,3 +134,53 @@ fn a_realtime_summary_carries_overruns_and_their_longest_run() {
     assert_eq!(u(&file, "overruns"), overruns);
     assert_eq!(u(&file, "longest_overrun_run"), longest);
 }
+
+#[test]
+fn a_plant_config_folder_says_which_files_it_took_from_where() {
+    let dir = scratch("plantcfg");
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    std::fs::create_dir_all(dir.join("config")).unwrap();
+    std::fs::create_dir_all(dir.join("data")).unwrap();
+    std::fs::copy(
+        repo.join("plant/config/plant.toml"),
+        dir.join("config/plant.toml"),
+    )
+    .unwrap();
+    std::fs::copy(
+        repo.join("plant/config/hydraulics.toml"),
+        dir.join("config/hydraulics.toml"),
+    )
+    .unwrap();
+    for f in std::fs::read_dir(repo.join("plant/data")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, dir.join("data").join(f.file_name().unwrap())).unwrap();
+    }
+    let cfg = dir.join("config");
+    for transport in ["in-process", "shm"] {
+        let r = hil_run(&[
+            "--transport",
+            transport,
+            "--duration",
+            "1",
+            "--plant-config",
+            cfg.to_str().unwrap(),
+            "--run-id",
+            &run_id(&format!("plantcfg-{transport}")),
+            "--out",
+            dir.join(transport).to_str().unwrap(),
+        ]);
+        let err = r.stderr();
+        assert_eq!(r.code(), Some(0), "{err}");
+        let has = |s: String| assert!(err.contains(&s), "{transport}: missing '{s}' in:\n{err}");
+        has(format!("plant.toml: {}", cfg.join("plant.toml").display()));
+        has(format!(
+            "hydraulics.toml: {}",
+            cfg.join("hydraulics.toml").display()
+        ));
+        has(format!(
+            "gear_train.toml: built in (none in {})",
+            cfg.display()
+        ));
+        has("data.engine_bsfc_csv: ".to_string());
+    }
+}

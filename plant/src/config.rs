@@ -9,7 +9,7 @@
 //! directory. Every struct denies unknown keys; every physical value is range-checked once here,
 //! never in the step.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::Deserialize;
 
@@ -479,6 +479,8 @@ pub struct PlantConfig {
     pub motor_efficiency: Grid,
     /// Motor continuous torque, N m over rpm, unscaled.
     pub motor_max_torque: Curve,
+    /// Where each file came from, one line each ("gear_train.toml: built in (none in DIR)").
+    pub sources: Vec<String>,
 }
 
 impl PlantConfig {
@@ -538,14 +540,24 @@ impl PlantConfig {
         let (text, origin) = read(&plant_path)?;
         let plant = PlantParams::from_toml_str(&text, &origin)?;
 
+        let mut sources = vec![format!("{PLANT_FILE}: {origin}")];
+        let mut note = |name: &str, p: &Path| {
+            sources.push(if p.exists() {
+                format!("{name}: {}", p.display())
+            } else {
+                format!("{name}: built in (none in {})", dir.display())
+            })
+        };
         let gt_path = dir.join(GEAR_TRAIN_FILE);
+        note(GEAR_TRAIN_FILE, &gt_path);
+        let hy_path = dir.join(HYDRAULICS_FILE);
+        note(HYDRAULICS_FILE, &hy_path);
         let gear_train = if gt_path.exists() {
             let (t, name) = read(&gt_path)?;
             crate::transmission::GearTrainConfig::from_toml_str(&t, &name)?
         } else {
             crate::transmission::GearTrainConfig::default_a6mf2h()
         };
-        let hy_path = dir.join(HYDRAULICS_FILE);
         let hydraulics = if hy_path.exists() {
             let (t, name) = read(&hy_path)?;
             crate::hydraulics::HydraulicsParams::from_toml_str(&t, &name)?
@@ -553,15 +565,32 @@ impl PlantConfig {
             crate::hydraulics::HydraulicsParams::builtin()?
         };
 
-        let resolve = |rel: &str| -> PathBuf { dir.join(rel) };
         let d = &plant.data;
+        // A data file that cannot be read is named with the plant.toml key that named it.
+        let data = |key: &str, rel: &str| -> Result<(String, String), ConfigError> {
+            read(&dir.join(rel)).map_err(|e| match e {
+                ConfigError::Io { file, message } => ConfigError::Io {
+                    file,
+                    message: format!("{message} (named by {origin}, key data.{key} = '{rel}')"),
+                },
+                other => other,
+            })
+        };
         let files = [
-            read(&resolve(&d.engine_bsfc_csv))?,
-            read(&resolve(&d.engine_max_torque_csv))?,
-            read(&resolve(&d.motor_efficiency_csv))?,
-            read(&resolve(&d.motor_max_torque_csv))?,
+            data("engine_bsfc_csv", &d.engine_bsfc_csv)?,
+            data("engine_max_torque_csv", &d.engine_max_torque_csv)?,
+            data("motor_efficiency_csv", &d.motor_efficiency_csv)?,
+            data("motor_max_torque_csv", &d.motor_max_torque_csv)?,
         ];
-        Self::assemble(
+        for (key, rel) in [
+            ("engine_bsfc_csv", &d.engine_bsfc_csv),
+            ("engine_max_torque_csv", &d.engine_max_torque_csv),
+            ("motor_efficiency_csv", &d.motor_efficiency_csv),
+            ("motor_max_torque_csv", &d.motor_max_torque_csv),
+        ] {
+            sources.push(format!("data.{key}: {}", dir.join(rel).display()));
+        }
+        let mut cfg = Self::assemble(
             origin,
             plant,
             gear_train,
@@ -572,7 +601,9 @@ impl PlantConfig {
                 (files[2].0.as_str(), files[2].1.as_str()),
                 (files[3].0.as_str(), files[3].1.as_str()),
             ],
-        )
+        )?;
+        cfg.sources = sources;
+        Ok(cfg)
     }
 
     fn assemble(
@@ -597,6 +628,7 @@ impl PlantConfig {
             engine_max_torque,
             motor_efficiency,
             motor_max_torque,
+            sources: Vec::new(),
         })
     }
 }

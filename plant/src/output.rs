@@ -220,15 +220,7 @@ pub const CYCLE_TIME_COLUMN: &str = "cycle_time_s";
 fn write_header(out: &mut impl Write) -> io::Result<()> {
     out.write_all(CYCLE_TIME_COLUMN.as_bytes())?;
     out.write_all(b",")?;
-    let mut first = true;
-    for h in TraceRow::HEADER {
-        if !first {
-            out.write_all(b",")?;
-        }
-        first = false;
-        out.write_all(h.as_bytes())?;
-    }
-    out.write_all(b"\n")
+    TraceRow::write_header(out)
 }
 
 /// Writes `summary.json` (pretty, stable key order) and returns its path.

@@ -605,6 +605,8 @@ pub struct RunnerSetup {
     pub t0_s: f64,
     /// Slice end, s.
     pub t1_s: f64,
+    /// Where each plant configuration file came from (empty for the built-in set).
+    pub config_sources: Vec<String>,
 }
 
 /// The slice [t0, t1] from the flags, checked against the cycle's duration.
@@ -660,14 +662,16 @@ impl RunnerSetup {
         } else {
             full.slice(t0_s, t1_s)
         };
-        Self::from_parts(
+        let mut setup = Self::from_parts(
             &cfg,
             &runner_cfg,
             cycle,
             (t0_s, t1_s),
             run_tag,
             watchdog_steps,
-        )
+        )?;
+        setup.config_sources = cfg.sources.clone();
+        Ok(setup)
     }
 
     /// Builds the plant and its runner from configurations already in memory, over `cycle`
@@ -687,6 +691,7 @@ impl RunnerSetup {
             soc: SocCorrection::from_config(runner_cfg.soc_correction, cfg),
             t0_s,
             t1_s,
+            config_sources: Vec::new(),
         })
     }
 }

@@ -172,6 +172,7 @@ impl ClosedLoop {
             soc,
             t0_s,
             t1_s,
+            ..
         } = setup;
         let realtime = opts.pacing == Pacing::Realtime;
         let shm = link.is_shm();

@@ -76,10 +76,23 @@ pub fn build_controller(cal: Calibration, strategy: Strategy) -> Result<Controll
 }
 
 /// Builds the plant side from files (configuration, runner configuration, cycle and slice).
+/// With a `--plant-config`, says on stderr which file came from where (a folder may hold only
+/// some of them; the others are the built-in ones).
 pub fn build_plant(inputs: &RunnerInputs, opts: &LoopOptions) -> Result<RunnerSetup, LoopError> {
     let tag = ServiceNames::run_tag(&opts.run_id);
-    RunnerSetup::build(inputs, tag, opts.watchdog_steps())
-        .map_err(|e| LoopError::BadInput(e.to_string()))
+    let setup = RunnerSetup::build(inputs, tag, opts.watchdog_steps())
+        .map_err(|e| LoopError::BadInput(e.to_string()))?;
+    if let Some(p) = &inputs.plant_config {
+        eprintln!(
+            "{}: plant configuration from {}:",
+            opts.log_name,
+            p.display()
+        );
+        for line in &setup.config_sources {
+            eprintln!("{}:   {line}", opts.log_name);
+        }
+    }
+    Ok(setup)
 }
 
 /// A whole in-process run request: plant inputs, calibration folder, strategy and options.
