@@ -17,6 +17,9 @@
 //!
 //! Lookups do not allocate. The file stores pressures in bar; lookups return Pa.
 
+use hil_common::validate::{
+    check_at_least, check_count, check_finite, check_increasing, out_of_range, ValidationError,
+};
 use serde::Deserialize;
 
 /// Pascal per bar (unit conversion).
@@ -41,51 +44,9 @@ pub enum LinePressureError {
         /// Parser message.
         message: String,
     },
-    /// A value outside its allowed range.
-    #[error("{file}: key `{key}` = {value}: allowed {allowed}")]
-    Invalid {
-        /// File or origin.
-        file: String,
-        /// Dotted key path.
-        key: String,
-        /// Offending value.
-        value: String,
-        /// Allowed values, in words.
-        allowed: String,
-    },
-    /// Breakpoints not strictly increasing.
-    #[error(
-        "{file}: key `{key}`: breakpoints must be strictly increasing, but [{index}] = {value} \
-         does not exceed [{prev_index}] = {prev}"
-    )]
-    NotMonotone {
-        /// File or origin.
-        file: String,
-        /// Dotted key path.
-        key: String,
-        /// Offending index.
-        index: usize,
-        /// Its value.
-        value: f64,
-        /// Previous index.
-        prev_index: usize,
-        /// Previous value.
-        prev: f64,
-    },
-    /// A count that must match another does not.
-    #[error("{file}: key `{key}` has {found} entries, expected {expected} ({why})")]
-    Count {
-        /// File or origin.
-        file: String,
-        /// Dotted key path.
-        key: String,
-        /// Entries found.
-        found: usize,
-        /// Entries expected.
-        expected: usize,
-        /// What the count must match.
-        why: String,
-    },
+    /// A value, a table or a count outside what is allowed (names file, key, value and rule).
+    #[error(transparent)]
+    Invalid(#[from] ValidationError),
 }
 
 /// Existing-law parameters, bar and bar per N m.
@@ -160,11 +121,8 @@ impl LinePressureCalibration {
 
     /// Checks every invariant the lookups rely on.
     pub fn validate(&self, file: &str) -> Result<(), LinePressureError> {
-        let invalid = |key: String, value: String, allowed: String| LinePressureError::Invalid {
-            file: file.to_string(),
-            key,
-            value,
-            allowed,
+        let invalid = |key: String, value: String, allowed: String| {
+            LinePressureError::Invalid(out_of_range(file, &key, value, allowed))
         };
         if self.format_version != FORMAT_VERSION {
             return Err(invalid(
@@ -200,25 +158,29 @@ impl LinePressureCalibration {
             ));
         }
         let n_el = self.element_names.len();
-        if n_el == 0 || n_el > shm_schema::MAX_ELEMENTS {
-            return Err(LinePressureError::Count {
-                file: file.into(),
-                key: "element_names".into(),
-                found: n_el,
-                expected: shm_schema::MAX_ELEMENTS,
-                why: "at least one element and at most one per wire slot".into(),
-            });
+        check_at_least(
+            file,
+            "element_names",
+            n_el,
+            1,
+            "one name per friction element",
+        )?;
+        if n_el > shm_schema::MAX_ELEMENTS {
+            return Err(invalid(
+                "element_names".into(),
+                format!("{n_el} names"),
+                format!("at most {} (one per wire slot)", shm_schema::MAX_ELEMENTS),
+            ));
         }
         let grid = &self.torque_grid_nm;
-        if grid.len() < 2 {
-            return Err(LinePressureError::Count {
-                file: file.into(),
-                key: "torque_grid_nm".into(),
-                found: grid.len(),
-                expected: 2,
-                why: "at least two breakpoints to interpolate between".into(),
-            });
-        }
+        check_at_least(
+            file,
+            "torque_grid_nm",
+            grid.len(),
+            2,
+            "at least two breakpoints to interpolate between",
+        )?;
+        check_finite(file, "torque_grid_nm", grid)?;
         check_increasing(file, "torque_grid_nm", grid)?;
         if grid[0] < 0.0 {
             return Err(invalid(
@@ -243,15 +205,7 @@ impl LinePressureCalibration {
         }
         // Gears: forward 1..n in order, then optionally one reverse.
         let forward = self.gears.iter().filter(|g| g.number > 0).count();
-        if forward == 0 {
-            return Err(LinePressureError::Count {
-                file: file.into(),
-                key: "gear".into(),
-                found: 0,
-                expected: 1,
-                why: "at least one forward gear".into(),
-            });
-        }
+        check_at_least(file, "gear", forward, 1, "at least one forward gear")?;
         for (k, g) in self.gears.iter().enumerate() {
             let key = |f: &str| format!("gear[{k}].{f}");
             let expected_number = if k < forward { k as i32 + 1 } else { -1 };
@@ -297,15 +251,13 @@ impl LinePressureCalibration {
                 }
             }
             for (field, v) in [("ev_bar", &g.ev_bar), ("hev_bar", &g.hev_bar)] {
-                if v.len() != grid.len() {
-                    return Err(LinePressureError::Count {
-                        file: file.into(),
-                        key: key(field),
-                        found: v.len(),
-                        expected: grid.len(),
-                        why: "one pressure per torque_grid_nm breakpoint".into(),
-                    });
-                }
+                check_count(
+                    file,
+                    &key(field),
+                    v.len(),
+                    grid.len(),
+                    "one pressure per torque_grid_nm breakpoint",
+                )?;
                 for (j, &p) in v.iter().enumerate() {
                     if !(p.is_finite() && p >= self.p_init_bar && p <= self.p_max_bar) {
                         return Err(invalid(
@@ -397,30 +349,6 @@ impl LinePressureCalibration {
     pub fn ratio(&self, gear: i32) -> Option<f64> {
         self.gear_map(gear).map(|g| g.ratio)
     }
-}
-
-fn check_increasing(file: &str, key: &str, v: &[f64]) -> Result<(), LinePressureError> {
-    for (i, &x) in v.iter().enumerate() {
-        if !x.is_finite() {
-            return Err(LinePressureError::Invalid {
-                file: file.into(),
-                key: format!("{key}[{i}]"),
-                value: x.to_string(),
-                allowed: "a finite number".into(),
-            });
-        }
-        if i > 0 && x <= v[i - 1] {
-            return Err(LinePressureError::NotMonotone {
-                file: file.into(),
-                key: key.into(),
-                index: i,
-                value: x,
-                prev_index: i - 1,
-                prev: v[i - 1],
-            });
-        }
-    }
-    Ok(())
 }
 
 /// Piecewise-linear interpolation of `ys` over strictly increasing `xs`, clamped outside.
@@ -519,7 +447,10 @@ mod tests {
     fn pressure_count_must_match_torque_grid() {
         let s = BUILTIN_LINE_PRESSURE.replacen("ev_bar = [", "ev_bar = [4.0, ", 1);
         let e = LinePressureCalibration::from_toml_str(&s, "x.toml").unwrap_err();
-        assert!(matches!(e, LinePressureError::Count { .. }), "{e}");
+        assert!(
+            matches!(e, LinePressureError::Invalid(ValidationError::Count { .. })),
+            "{e}"
+        );
         assert!(e.to_string().contains("gear[0].ev_bar"), "{e}");
     }
 
@@ -532,7 +463,10 @@ mod tests {
         );
         let e = LinePressureCalibration::from_toml_str(&s, "x.toml").unwrap_err();
         assert!(
-            matches!(e, LinePressureError::NotMonotone { index: 1, .. }),
+            matches!(
+                e,
+                LinePressureError::Invalid(ValidationError::NotMonotone { index: 1, .. })
+            ),
             "{e}"
         );
         assert!(

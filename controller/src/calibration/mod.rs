@@ -1,0 +1,388 @@
+//! Calibration of the control units: the files a TCU/HPCU ships with, never a plant model.
+//!
+//! Three files make one [`Calibration`]:
+//! - `line_pressure.toml`: the optimal line-pressure map per gear and mode, P_j(T_in), and the
+//!   existing law, both derived offline by `hil map` from the lever analysis (paper section 3);
+//! - `controller.toml`: shift schedule, mode-selection thresholds (PWRset_HEV, Vset_HEV, paper
+//!   section 4.2.4), power-split and mode-change settings, the TCU's copy of the normal-high VFS
+//!   characteristic, EOP settings;
+//! - `engine_ool.toml`: the engine's optimal operating line T_OOL(w_e), the torque of least
+//!   brake-specific fuel consumption at each speed, derived offline by `hil ool` from the BSFC map
+//!   (paper section 4.2.2).
+//!
+//! Every table is validated once at load, each section by itself (one file here per section):
+//! breakpoints strictly increasing, counts consistent with the gear count, values inside
+//! physical ranges. Errors name the file, the key, the value and what is allowed; the checks
+//! are the shared ones of [`hil_common::validate`].
+
+use std::path::Path;
+
+use hil_common::validate::ValidationError;
+
+use crate::line_pressure::LinePressureCalibration;
+
+mod controller;
+mod ems;
+mod eop;
+mod hpcu;
+mod lcsv;
+mod lookup;
+mod mode_change;
+mod ool;
+mod pedal;
+mod shift_schedule;
+mod tcu;
+mod vehicle;
+
+pub use controller::ControllerCalibration;
+pub use ems::EmsCal;
+pub use eop::EopCal;
+pub use hpcu::HpcuCal;
+pub use lcsv::LcsvCal;
+pub use lookup::Lookup1;
+pub use mode_change::ModeChangeCal;
+pub use ool::OolCalibration;
+pub use pedal::PedalCal;
+pub use shift_schedule::ShiftScheduleCal;
+pub use tcu::TcuCal;
+pub use vehicle::VehicleCal;
+
+#[cfg(test)]
+use controller::BUILTIN_CONTROLLER;
+#[cfg(test)]
+use ool::BUILTIN_OOL;
+
+/// Relative tolerance between the controller's gear ratios and the line-pressure map's (the map
+/// carries the lever-analysis ratios; the controller the published, rounded ones).
+const RATIO_TOLERANCE: f64 = 2.0e-3;
+
+/// File name of the controller calibration inside a calibration directory.
+pub const CONTROLLER_FILE: &str = "controller.toml";
+/// File name of the line-pressure calibration inside a calibration directory.
+pub const LINE_PRESSURE_FILE: &str = "line_pressure.toml";
+/// File name of the engine optimal operating line inside a calibration directory.
+pub const OOL_FILE: &str = "engine_ool.toml";
+
+/// Why a calibration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationError {
+    /// The file cannot be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// File path.
+        file: String,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The TOML does not parse or does not fit the schema (unknown key, missing key, wrong type).
+    #[error("{file}: {message}")]
+    Parse {
+        /// File path or origin.
+        file: String,
+        /// Parser message (names the key and the line).
+        message: String,
+    },
+    /// A value, a table or a pair of keys is outside what is allowed (names file, key, value
+    /// and the rule).
+    #[error(transparent)]
+    Invalid(#[from] ValidationError),
+    /// The line-pressure calibration is unusable.
+    #[error(transparent)]
+    LinePressure(#[from] crate::line_pressure::LinePressureError),
+    /// The files disagree with each other.
+    #[error("{file}: {message}")]
+    Inconsistent {
+        /// File whose key disagrees.
+        file: String,
+        /// What disagrees, with both values.
+        message: String,
+    },
+}
+
+/// Everything the control units load.
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    /// Optimal and existing line-pressure laws, engagement chart.
+    pub line_pressure: LinePressureCalibration,
+    /// Shift schedule, HPCU/EMS/TCU settings.
+    pub controller: ControllerCalibration,
+    /// Engine optimal operating line.
+    pub ool: OolCalibration,
+}
+
+impl Calibration {
+    /// The calibration embedded in the binary.
+    pub fn builtin() -> Result<Self, CalibrationError> {
+        let line_pressure = LinePressureCalibration::builtin();
+        let controller = ControllerCalibration::builtin()?;
+        let ool = OolCalibration::builtin()?;
+        let cal = Self {
+            line_pressure,
+            controller,
+            ool,
+        };
+        cal.check_consistent("controller/calibration (built in)")?;
+        Ok(cal)
+    }
+
+    /// Loads the three files from `dir`.
+    pub fn load(dir: &Path) -> Result<Self, CalibrationError> {
+        let read = |name: &str| -> Result<(String, String), CalibrationError> {
+            let p = dir.join(name);
+            let file = p.display().to_string();
+            std::fs::read_to_string(&p)
+                .map(|s| (s, file.clone()))
+                .map_err(|source| CalibrationError::Io { file, source })
+        };
+        let (lp, lp_file) = read(LINE_PRESSURE_FILE)?;
+        let line_pressure = LinePressureCalibration::from_toml_str(&lp, &lp_file)?;
+        let (c, c_file) = read(CONTROLLER_FILE)?;
+        let controller = ControllerCalibration::from_toml_str(&c, &c_file)?;
+        let (o, o_file) = read(OOL_FILE)?;
+        let ool = OolCalibration::from_toml_str(&o, &o_file)?;
+        let cal = Self {
+            line_pressure,
+            controller,
+            ool,
+        };
+        cal.check_consistent(&c_file)?;
+        Ok(cal)
+    }
+
+    /// Cross-file checks: the controller's gear count must match the line-pressure map's, and
+    /// every forward gear must have an engagement in the chart.
+    pub fn check_consistent(&self, file: &str) -> Result<(), CalibrationError> {
+        let n = self.controller.gear_count();
+        let lp_n = self.line_pressure.forward_gear_count();
+        if n != lp_n {
+            return Err(ValidationError::Count {
+                file: file.into(),
+                key: "vehicle.gear_ratios".into(),
+                found: n,
+                expected: lp_n,
+                why: format!("{LINE_PRESSURE_FILE} has {lp_n} forward gears"),
+            }
+            .into());
+        }
+        for g in 1..=n as i32 {
+            let slots = self.line_pressure.engaged_slots(g);
+            if slots.is_empty() || slots.iter().any(|&s| s >= shm_schema::MAX_ELEMENTS) {
+                return Err(CalibrationError::Inconsistent {
+                    file: LINE_PRESSURE_FILE.into(),
+                    message: format!(
+                        "gear {g} has engaged slots {slots:?}; allowed: at least one slot, each below {}",
+                        shm_schema::MAX_ELEMENTS
+                    ),
+                });
+            }
+            let r = self.controller.vehicle.gear_ratios[(g - 1) as usize];
+            if let Some(lp_r) = self.line_pressure.ratio(g) {
+                if (r - lp_r).abs() > RATIO_TOLERANCE * lp_r {
+                    return Err(CalibrationError::Inconsistent {
+                        file: file.into(),
+                        message: format!(
+                            "key `vehicle.gear_ratios[{}]` = {r}; allowed: the ratio of gear {g} in {LINE_PRESSURE_FILE} ({lp_r}) within {}%",
+                            g - 1,
+                            RATIO_TOLERANCE * 100.0
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn edited(from: &str, to: &str) -> Result<ControllerCalibration, CalibrationError> {
+        assert!(
+            BUILTIN_CONTROLLER.contains(from),
+            "test edit target missing: {from}"
+        );
+        ControllerCalibration::from_toml_str(
+            &BUILTIN_CONTROLLER.replacen(from, to, 1),
+            "cal/controller.toml",
+        )
+    }
+
+    #[test]
+    fn builtin_calibration_loads_and_is_consistent() {
+        let c = ControllerCalibration::builtin().unwrap();
+        assert_eq!(c.gear_count(), 6);
+        OolCalibration::builtin().unwrap();
+        Calibration::builtin().unwrap();
+    }
+
+    #[test]
+    fn unknown_key_is_refused_naming_it_and_the_file() {
+        let e = edited("[hpcu]\n", "[hpcu]\nturbo_boost_bar = 1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cal/controller.toml") && e.contains("turbo_boost_bar"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn shift_lines_inconsistent_with_gear_count_are_refused() {
+        let e = edited(
+            "    [65.0, 72.0, 85.0, 105.0, 130.0, 160.0],  # [A] 5-6\n",
+            "",
+        )
+        .unwrap_err();
+        let m = e.to_string();
+        assert!(
+            matches!(e, CalibrationError::Invalid(ValidationError::Count { .. })),
+            "{m}"
+        );
+        assert!(
+            m.contains("upshift_kmh") && m.contains("6 gears") && m.contains("cal/controller.toml"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn gear_ratio_count_must_match_line_pressure_map() {
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.vehicle.gear_ratios.pop();
+        let e = cal
+            .check_consistent("cal/controller.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("vehicle.gear_ratios") && e.contains("5 entries") && e.contains("exactly 6"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn non_monotone_breakpoints_are_refused_with_index_and_values() {
+        let e = edited("speed_kmh = [0.0, 200.0]", "speed_kmh = [0.0, 0.0]").unwrap_err();
+        let m = e.to_string();
+        assert!(
+            matches!(
+                e,
+                CalibrationError::Invalid(ValidationError::NotMonotone { index: 1, .. })
+            ),
+            "{m}"
+        );
+        assert!(
+            m.contains("pedal.speed_kmh") && m.contains("[1] = 0"),
+            "{m}"
+        );
+        let e = edited("pedal = [0.0, 0.2, 0.4,", "pedal = [0.0, 0.4, 0.2,")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tcu.shift_schedule.pedal"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_are_refused_with_the_allowed_range() {
+        let e = edited("soc_target = 0.60", "soc_target = 1.60")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("hpcu.soc_target") && e.contains("1.6") && e.contains("allowed"),
+            "{e}"
+        );
+        let e = edited("tyre_radius_m = 0.325", "tyre_radius_m = -0.3")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("vehicle.tyre_radius_m") && e.contains("0.15 to 0.6 m"),
+            "{e}"
+        );
+        let e = edited("pmax_hold_s = 0.8", "pmax_hold_s = nan")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tcu.pmax_hold_s"), "{e}");
+    }
+
+    #[test]
+    fn down_line_above_up_line_is_refused() {
+        let e = edited("[8.0, 10.0, 14.0,", "[8.0, 19.0, 14.0,")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("downshift_kmh[0][1]") && e.contains("hysteresis"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn rising_vfs_characteristic_is_refused() {
+        let e = edited(
+            "vfs_signal_kpa = [500.0, 10.0]",
+            "vfs_signal_kpa = [10.0, 500.0]",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("vfs_signal_kpa") && e.contains("normal-high"),
+            "{e}"
+        );
+    }
+}
+
+#[cfg(test)]
+mod load_tests {
+    use super::*;
+
+    fn dir_with(controller: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!(
+            "ctrl-cal-{}-{}",
+            std::process::id(),
+            controller.len()
+        ));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join(CONTROLLER_FILE), controller).unwrap();
+        std::fs::write(
+            d.join(LINE_PRESSURE_FILE),
+            crate::line_pressure::BUILTIN_LINE_PRESSURE,
+        )
+        .unwrap();
+        std::fs::write(d.join(OOL_FILE), BUILTIN_OOL).unwrap();
+        d
+    }
+
+    #[test]
+    fn load_reads_a_calibration_folder() {
+        let d = dir_with(BUILTIN_CONTROLLER);
+        let c = Calibration::load(&d).unwrap();
+        assert_eq!(c.controller, ControllerCalibration::builtin().unwrap());
+    }
+
+    #[test]
+    fn load_errors_name_the_file_path() {
+        let d = dir_with(&BUILTIN_CONTROLLER.replacen("[ems]\n", "[ems]\nidle_rpm = 1.0\n", 1));
+        let e = Calibration::load(&d).unwrap_err().to_string();
+        assert!(
+            e.contains(&d.join(CONTROLLER_FILE).display().to_string()) && e.contains("idle_rpm"),
+            "{e}"
+        );
+        let missing = d.join("nowhere");
+        let e = Calibration::load(&missing).unwrap_err().to_string();
+        assert!(
+            e.contains("line_pressure.toml") && e.contains("cannot read"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn controller_ratios_must_match_the_line_pressure_map() {
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.vehicle.gear_ratios[2] = 1.9;
+        let e = cal
+            .check_consistent("cal/controller.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("vehicle.gear_ratios[2]") && e.contains("1.9"),
+            "{e}"
+        );
+    }
+}

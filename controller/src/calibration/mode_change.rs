@@ -1,0 +1,129 @@
+//! `[mode_change]`: the EV to HEV sequence and back.
+//!
+//! Crank: the ISG spins the engine up and a PI speed controller matches it to the transmission
+//! input speed. Engage: once the slip stays below the tolerance for the hold time, the mode
+//! clutch pressure ramps from its kiss point, `P(t) = Pkiss + r t`, so that the clutch carries
+//! `T = C_mode (P - Pkiss)` (C_mode in N m per bar). Blend: engine torque takes over from the
+//! motor. The kiss point and C_mode follow from the gear train's `[mode_clutch]` table and come
+//! from the derived file that `hil map` writes.
+
+use hil_common::validate::{check_positive, check_range, ValidationError};
+use serde::Deserialize;
+
+/// `[mode_change]`: EV to HEV sequence (crank, synchronise, engage, blend) and back.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ModeChangeCal {
+    /// ISG torque limit at the crank, N m.
+    pub isg_max_torque_nm: f64,
+    /// ISG speed-matching proportional gain, N m per rad/s.
+    pub isg_speed_kp_nm_per_rad_s: f64,
+    /// ISG speed-matching integral gain, N m per rad.
+    pub isg_speed_ki_nm_per_rad: f64,
+    /// Slip below which the mode clutch may engage, rpm.
+    pub sync_tolerance_rpm: f64,
+    /// Time the slip must stay within tolerance, s.
+    pub sync_hold_s: f64,
+    /// A start not synchronised within this is abandoned, s.
+    pub crank_timeout_s: f64,
+    /// Mode clutch pressure at the start of the ramp, bar.
+    pub mode_clutch_kiss_bar: f64,
+    /// Mode clutch capacity coefficient C_mode, N m per bar above the kiss point.
+    pub mode_clutch_capacity_nm_per_bar: f64,
+    /// Engagement ramp rate, bar/s.
+    pub mode_clutch_ramp_bar_per_s: f64,
+    /// Motor-to-engine torque blend time, s.
+    pub blend_in_s: f64,
+    /// Engine-to-motor torque blend time, s.
+    pub blend_out_s: f64,
+    /// Clutch release time before the engine stops, s.
+    pub release_s: f64,
+    /// Least time the engine stays off before it is started again, s.
+    pub restart_delay_s: f64,
+}
+
+impl ModeChangeCal {
+    /// Checks every value; `f` names the file in errors.
+    pub fn validate(&self, f: &str) -> Result<(), ValidationError> {
+        let m = self;
+        check_positive(
+            f,
+            "mode_change.isg_max_torque_nm",
+            m.isg_max_torque_nm,
+            500.0,
+            "N m",
+        )?;
+        check_positive(
+            f,
+            "mode_change.isg_speed_kp_nm_per_rad_s",
+            m.isg_speed_kp_nm_per_rad_s,
+            100.0,
+            "N m per rad/s",
+        )?;
+        check_range(
+            f,
+            "mode_change.isg_speed_ki_nm_per_rad",
+            m.isg_speed_ki_nm_per_rad,
+            0.0,
+            10000.0,
+            "N m per rad",
+        )?;
+        check_positive(
+            f,
+            "mode_change.sync_tolerance_rpm",
+            m.sync_tolerance_rpm,
+            500.0,
+            "rpm",
+        )?;
+        check_range(f, "mode_change.sync_hold_s", m.sync_hold_s, 0.0, 2.0, "s")?;
+        check_positive(
+            f,
+            "mode_change.crank_timeout_s",
+            m.crank_timeout_s,
+            20.0,
+            "s",
+        )?;
+        validate_mode_clutch(m.mode_clutch_kiss_bar, m.mode_clutch_capacity_nm_per_bar, f)?;
+        check_positive(
+            f,
+            "mode_change.mode_clutch_ramp_bar_per_s",
+            m.mode_clutch_ramp_bar_per_s,
+            10000.0,
+            "bar/s",
+        )?;
+        check_positive(f, "mode_change.blend_in_s", m.blend_in_s, 10.0, "s")?;
+        check_positive(f, "mode_change.blend_out_s", m.blend_out_s, 10.0, "s")?;
+        check_range(f, "mode_change.release_s", m.release_s, 0.0, 10.0, "s")?;
+        check_range(
+            f,
+            "mode_change.restart_delay_s",
+            m.restart_delay_s,
+            0.0,
+            60.0,
+            "s",
+        )
+    }
+}
+
+/// The mode clutch's kiss point (0..10 bar) and capacity coefficient (0..1000 N m/bar].
+pub(crate) fn validate_mode_clutch(
+    kiss_bar: f64,
+    capacity_nm_per_bar: f64,
+    f: &str,
+) -> Result<(), ValidationError> {
+    check_range(
+        f,
+        "mode_change.mode_clutch_kiss_bar",
+        kiss_bar,
+        0.0,
+        10.0,
+        "bar",
+    )?;
+    check_positive(
+        f,
+        "mode_change.mode_clutch_capacity_nm_per_bar",
+        capacity_nm_per_bar,
+        1000.0,
+        "N m/bar",
+    )
+}
