@@ -1,5 +1,6 @@
 //! Malformed calibration files never panic the controller's loaders, and a rejection names the
-//! file it was given: controller.toml, line_pressure.toml, engine_ool.toml, one at a time and
+//! file it was given: controller.toml, derived.toml, line_pressure.toml, engine_ool.toml, one at a
+//! time and
 //! through `Calibration::load` of a folder. Mutations: truncation at a byte offset, byte flips,
 //! a value replaced by a wrong type, +-1e308, NaN or inf, a duplicated key, a deleted line, the
 //! empty file. An accepted calibration builds a controller that answers a state.
@@ -9,6 +10,7 @@ mod fuzz_support;
 
 use std::path::PathBuf;
 
+use controller::calibration::DerivedCalibration;
 use controller::line_pressure::LinePressureCalibration;
 use controller::{Calibration, Controller, ControllerCalibration, OolCalibration};
 use fuzz_support::{apply, cases, check_answer, every_float_key_rejects_nonfinite, mutation};
@@ -18,9 +20,11 @@ use shm_schema::{PlantState, Strategy};
 const CONTROLLER_TOML: &str = include_str!("../calibration/controller.toml");
 const LINE_PRESSURE_TOML: &str = include_str!("../calibration/line_pressure.toml");
 const OOL_TOML: &str = include_str!("../calibration/engine_ool.toml");
+const DERIVED_TOML: &str = include_str!("../calibration/derived.toml");
 
-const FILES: [(&str, &str); 3] = [
+const FILES: [(&str, &str); 4] = [
     ("controller.toml", CONTROLLER_TOML),
+    ("derived.toml", DERIVED_TOML),
     ("line_pressure.toml", LINE_PRESSURE_TOML),
     ("engine_ool.toml", OOL_TOML),
 ];
@@ -54,6 +58,14 @@ proptest! {
     }
 
     #[test]
+    fn mutated_derived_toml_never_panics_and_a_rejection_names_the_file(m in mutation()) {
+        let origin = "fuzz/derived.toml";
+        let text = apply(DERIVED_TOML, &m, false);
+        let r = DerivedCalibration::from_toml_str(&text, origin);
+        check_answer(&r, origin, &m, DERIVED_TOML, false)?;
+    }
+
+    #[test]
     fn mutated_engine_ool_toml_never_panics_and_a_rejection_names_the_file(m in mutation()) {
         let origin = "fuzz/engine_ool.toml";
         let text = apply(OOL_TOML, &m, false);
@@ -78,7 +90,7 @@ proptest! {
     /// the mutated file, and an accepted calibration gives a controller whose first command
     /// comes without a panic.
     #[test]
-    fn mutated_calibration_folder_loads_or_names_the_file(which in 0usize..3, m in mutation()) {
+    fn mutated_calibration_folder_loads_or_names_the_file(which in 0usize..4, m in mutation()) {
         let d = folder("folder");
         let (name, base) = FILES[which];
         let path = d.join(name);
@@ -113,6 +125,15 @@ fn controller_toml_rejects_nonfinite_in_every_float_key() {
 }
 
 #[test]
+fn derived_toml_rejects_nonfinite_in_every_float_key() {
+    every_float_key_rejects_nonfinite(
+        DERIVED_TOML,
+        "fuzz/derived.toml",
+        DerivedCalibration::from_toml_str,
+    );
+}
+
+#[test]
 fn line_pressure_toml_rejects_nonfinite_in_every_float_key() {
     every_float_key_rejects_nonfinite(
         LINE_PRESSURE_TOML,
@@ -142,6 +163,12 @@ fn empty_calibration_files_are_rejected_naming_the_file() {
         (
             "e/line_pressure.toml",
             LinePressureCalibration::from_toml_str("", "e/line_pressure.toml")
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
+        ),
+        (
+            "e/derived.toml",
+            DerivedCalibration::from_toml_str("", "e/derived.toml")
                 .map(|_| ())
                 .map_err(|e| e.to_string()),
         ),

@@ -14,6 +14,11 @@
 //! rises from the regulator floor in proportion to the input torque, whatever the gear and mode:
 //! `P = min(Pmax, Pinit + slope |T|)`, with the smallest slope that keeps it on or above every
 //! forward gear's map in both modes (reverse is excluded; see plant/config/GEAR_TRAIN_NOTES.md).
+//!
+//! Beside the map, `hil map` writes `derived.toml`: every other controller calibration value that
+//! follows from the gear train and hydraulics (gear ratios, the mode clutch's Pkiss and C_mode,
+//! the VFS and regulator characteristics, the EOP's displacement and speed range), so that
+//! `controller.toml` keeps only what a calibration engineer chooses.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -21,9 +26,15 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
+use controller::calibration::{
+    round_to, CalibrationError, DerivedCalibration, DerivedEop, DerivedLcsv, DerivedModeChange,
+    DerivedTcu, DerivedVehicle, CAPACITY_RESOLUTION_NM_PER_BAR, DERIVED_FILE, KISS_RESOLUTION_BAR,
+    RATIO_RESOLUTION,
+};
 use controller::line_pressure::{
     ExistingLaw, GearMap, LinePressureCalibration, LinePressureError, FORMAT_VERSION,
 };
+use plant::hydraulics::{HydraulicsError, HydraulicsParams};
 use plant::transmission::gear_train::{DEFAULT_GEAR_TRAIN_ORIGIN, DEFAULT_GEAR_TRAIN_TOML};
 use plant::transmission::{
     GearSolution, GearTrain, GearTrainConfig, GearTrainError, RegulatorLimits, PA_PER_BAR,
@@ -56,13 +67,17 @@ pub struct Args {
     /// repository).
     #[arg(long, value_name = "PATH")]
     pub out: Option<PathBuf>,
+    /// Derived calibration file to write (default: derived.toml beside the line-pressure
+    /// calibration file).
+    #[arg(long, value_name = "PATH")]
+    pub derived_out: Option<PathBuf>,
     /// Also write the map as an SVG (EV and HEV panels, one curve per gear).
     #[arg(long, value_name = "PATH")]
     pub svg: Option<PathBuf>,
     /// Print machine-readable JSON instead of the tables.
     #[arg(long)]
     pub json: bool,
-    /// Do not write; exit 1 if the calibration file differs from the derived one.
+    /// Do not write; exit 1 if a calibration file differs from the derivation.
     #[arg(long)]
     pub check: bool,
 }
@@ -76,6 +91,12 @@ pub enum MapError {
     /// The derived calibration does not pass the controller's own validation.
     #[error("derived calibration is invalid: {0}")]
     Calibration(#[from] LinePressureError),
+    /// The hydraulics configuration is unusable.
+    #[error(transparent)]
+    Hydraulics(#[from] HydraulicsError),
+    /// The derived values do not pass the controller's own validation.
+    #[error("derived calibration is invalid: {0}")]
+    Derived(#[from] CalibrationError),
 }
 
 /// The default calibration path inside this repository.
@@ -85,6 +106,194 @@ pub fn default_calibration_path() -> PathBuf {
         .parent()
         .unwrap_or(tools)
         .join("controller/calibration/line_pressure.toml")
+}
+
+/// The default derived-calibration path inside this repository.
+pub fn default_derived_path() -> PathBuf {
+    default_calibration_path().with_file_name(DERIVED_FILE)
+}
+
+/// The built-in hydraulics parameters.
+pub fn builtin_hydraulics() -> Result<HydraulicsParams, MapError> {
+    Ok(HydraulicsParams::from_toml_str(
+        DEFAULT_HYDRAULICS_TOML,
+        DEFAULT_HYDRAULICS_ORIGIN,
+    )?)
+}
+
+/// The controller calibration values that follow from the gear train and the hydraulics:
+/// forward gear ratios (1st first), the mode clutch's kiss point Fs / A and capacity coefficient
+/// mu R_eff A n, each rounded to its stated resolution; the VFS characteristic and regulator
+/// gain, the EOP's displacement and speed range, unrounded.
+pub fn derive_derived(
+    train: &GearTrain,
+    hyd: &HydraulicsParams,
+) -> Result<DerivedCalibration, MapError> {
+    let mut forward: Vec<&GearSolution> = train.gears.iter().filter(|g| g.number > 0).collect();
+    forward.sort_by_key(|g| g.number);
+    let (lcsv, reg, eop) = (&hyd.lcsv, &hyd.regulator, &hyd.eop);
+    let d = DerivedCalibration {
+        vehicle: DerivedVehicle {
+            gear_ratios: forward
+                .iter()
+                .map(|g| round_to(g.ratio, RATIO_RESOLUTION))
+                .collect(),
+        },
+        mode_change: DerivedModeChange {
+            mode_clutch_kiss_bar: round_to(
+                train.mode_clutch.kiss_pressure_pa / PA_PER_BAR,
+                KISS_RESOLUTION_BAR,
+            ),
+            mode_clutch_capacity_nm_per_bar: round_to(
+                train.mode_clutch.capacity_nm_per_pa * PA_PER_BAR,
+                CAPACITY_RESOLUTION_NM_PER_BAR,
+            ),
+        },
+        tcu: DerivedTcu {
+            lcsv: DerivedLcsv {
+                vfs_current_ma: vec![
+                    lcsv.current_at_max_signal_a * MA_PER_A,
+                    lcsv.current_at_min_signal_a * MA_PER_A,
+                ],
+                vfs_signal_kpa: vec![lcsv.max_signal_kpa, lcsv.min_signal_kpa],
+                regulator_signal_kpa: vec![lcsv.min_signal_kpa, lcsv.max_signal_kpa],
+                regulator_line_bar: vec![reg.p_init_bar, reg.p_max_bar],
+            },
+            eop: DerivedEop {
+                displacement_cc_per_rev: eop.displacement_cc_per_rev,
+                min_speed_rpm: eop.min_speed_rpm,
+                max_speed_rpm: eop.max_speed_rpm,
+            },
+        },
+    };
+    d.validate("derived calibration")?;
+    Ok(d)
+}
+
+/// Milliampere per ampere (unit conversion).
+const MA_PER_A: f64 = 1.0e3;
+
+/// Writes the derived calibration as TOML, every value with its unit, its [D] tag and where it
+/// comes from; `train` and `hyd` supply the exact values the comments show.
+pub fn derived_to_toml(
+    d: &DerivedCalibration,
+    train: &GearTrain,
+    gear_train_origin: &str,
+    hydraulics_origin: &str,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Derived controller calibration: the values that follow from the plant's gear train and"
+    );
+    let _ = writeln!(
+        s,
+        "# hydraulics. Generated by `hil map` from {gear_train_origin} and the [lcsv], [regulator]"
+    );
+    let _ = writeln!(s, "# and [eop] tables of {hydraulics_origin}.");
+    let _ = writeln!(
+        s,
+        "# Do not edit: change those files and run `hil map` again"
+    );
+    let _ = writeln!(
+        s,
+        "# (tools/tests/calibration_current.rs fails while this file and the derivation differ)."
+    );
+    let _ = writeln!(
+        s,
+        "# Sections and keys are those of controller.toml, which does not hold them. Tags: every"
+    );
+    let _ = writeln!(s, "# value here is [D] (derived).");
+    let _ = writeln!(s);
+    let mut forward: Vec<&GearSolution> = train.gears.iter().filter(|g| g.number > 0).collect();
+    forward.sort_by_key(|g| g.number);
+    let exact: Vec<String> = forward.iter().map(|g| format!("{:.5}", g.ratio)).collect();
+    let _ = writeln!(s, "[vehicle]");
+    let _ = writeln!(
+        s,
+        "gear_ratios = {}  # [D] w_in / w_out, 1st first: lever analysis of the tooth counts ({}), rounded to {}",
+        list(&d.vehicle.gear_ratios),
+        exact.join(", "),
+        num(RATIO_RESOLUTION)
+    );
+    let _ = writeln!(s);
+    let mc = &train.mode_clutch;
+    let _ = writeln!(s, "[mode_change]");
+    let _ = writeln!(
+        s,
+        "mode_clutch_kiss_bar = {}  # [D] bar, kiss point Fs / A = {:.0} N / {:.1} cm^2 = {:.5} bar (gear train [mode_clutch]), rounded to {} bar",
+        num(d.mode_change.mode_clutch_kiss_bar),
+        mc.return_spring_force_n,
+        mc.area_m2 * 1e4,
+        mc.kiss_pressure_pa / PA_PER_BAR,
+        num(KISS_RESOLUTION_BAR)
+    );
+    let _ = writeln!(
+        s,
+        "mode_clutch_capacity_nm_per_bar = {}  # [D] N m/bar, C_mode = mu R_eff A n = {} x {:.2} mm x {:.1} cm^2 x {} = {:.4} (same table), rounded to {}",
+        num(d.mode_change.mode_clutch_capacity_nm_per_bar),
+        num(mc.friction_coefficient),
+        mc.effective_radius_m * 1e3,
+        mc.area_m2 * 1e4,
+        mc.friction_surfaces,
+        mc.capacity_nm_per_pa * PA_PER_BAR,
+        num(CAPACITY_RESOLUTION_NM_PER_BAR)
+    );
+    let _ = writeln!(s);
+    let l = &d.tcu.lcsv;
+    let _ = writeln!(s, "[tcu.lcsv]");
+    let _ = writeln!(
+        s,
+        "vfs_current_ma = {}  # [D] mA, hydraulics [lcsv] current_at_max_signal_a, current_at_min_signal_a",
+        list(&l.vfs_current_ma)
+    );
+    let _ = writeln!(
+        s,
+        "vfs_signal_kpa = {}  # [D] kPa, [lcsv] max_signal_kpa, min_signal_kpa (normal-high: falls as current rises)",
+        list(&l.vfs_signal_kpa)
+    );
+    let _ = writeln!(
+        s,
+        "regulator_signal_kpa = {}  # [D] kPa, [lcsv] min_signal_kpa, max_signal_kpa: the signal range ...",
+        list(&l.regulator_signal_kpa)
+    );
+    let _ = writeln!(
+        s,
+        "regulator_line_bar = {}  # [D] bar, ... onto [regulator] p_init_bar, p_max_bar (Pinit..Pmax), linearly",
+        list(&l.regulator_line_bar)
+    );
+    let _ = writeln!(s);
+    let e = &d.tcu.eop;
+    let _ = writeln!(s, "[tcu.eop]");
+    let _ = writeln!(
+        s,
+        "displacement_cc_per_rev = {}  # [D] cm^3/rev, hydraulics [eop] displacement_cc_per_rev",
+        num(e.displacement_cc_per_rev)
+    );
+    let _ = writeln!(
+        s,
+        "min_speed_rpm = {}  # [D] rpm, [eop] min_speed_rpm",
+        num(e.min_speed_rpm)
+    );
+    let _ = writeln!(
+        s,
+        "max_speed_rpm = {}  # [D] rpm, [eop] max_speed_rpm",
+        num(e.max_speed_rpm)
+    );
+    s
+}
+
+/// Derives the derived-calibration text for the built-in inputs, exactly as `hil map` writes it.
+pub fn builtin_derived_toml() -> Result<String, MapError> {
+    let (cfg, _) = builtin_inputs()?;
+    let train = GearTrain::solve(&cfg)?;
+    let d = derive_derived(&train, &builtin_hydraulics()?)?;
+    Ok(derived_to_toml(
+        &d,
+        &train,
+        DEFAULT_GEAR_TRAIN_ORIGIN,
+        DEFAULT_HYDRAULICS_ORIGIN,
+    ))
 }
 
 /// The built-in gear train and regulator limits.
@@ -619,43 +828,63 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             DEFAULT_GEAR_TRAIN_ORIGIN.to_string(),
         ),
     };
-    let (lim, hy_origin) = match &args.hydraulics {
+    let (hy_text, hy_origin) = match &args.hydraulics {
         Some(p) => {
             let origin = p.display().to_string();
             let text = std::fs::read_to_string(p)
                 .map_err(|e| bad_input(format!("{origin}: cannot read: {e}")))?;
-            (
-                RegulatorLimits::from_toml_str(&text, &origin).map_err(bad_input)?,
-                origin,
-            )
+            (text, origin)
         }
         None => (
-            RegulatorLimits::from_toml_str(DEFAULT_HYDRAULICS_TOML, DEFAULT_HYDRAULICS_ORIGIN)
-                .map_err(bad_input)?,
+            DEFAULT_HYDRAULICS_TOML.to_string(),
             DEFAULT_HYDRAULICS_ORIGIN.to_string(),
         ),
     };
+    let lim = RegulatorLimits::from_toml_str(&hy_text, &hy_origin).map_err(bad_input)?;
+    let hyd = HydraulicsParams::from_toml_str(&hy_text, &hy_origin).map_err(bad_input)?;
     let train = GearTrain::solve(&cfg).map_err(bad_input)?;
     let cal = derive_from_train(&train, &cfg, &lim).map_err(bad_input)?;
-    let text = to_toml(&cal, &train, &sources_line(&gt_origin, &hy_origin));
+    let derived = derive_derived(&train, &hyd).map_err(bad_input)?;
     let out = args.out.clone().unwrap_or_else(default_calibration_path);
+    let derived_out = match (&args.derived_out, &args.out) {
+        (Some(p), _) => p.clone(),
+        (None, Some(o)) => o.with_file_name(DERIVED_FILE),
+        (None, None) => default_derived_path(),
+    };
+    let files = [
+        (
+            &out,
+            to_toml(&cal, &train, &sources_line(&gt_origin, &hy_origin)),
+        ),
+        (
+            &derived_out,
+            derived_to_toml(&derived, &train, &gt_origin, &hy_origin),
+        ),
+    ];
 
     if args.check {
-        let committed = std::fs::read_to_string(&out)
-            .map_err(|e| bad_input(format!("{}: cannot read: {e}", out.display())))?;
-        if committed != text {
-            eprintln!(
-                "{} differs from the derivation (run `hil map` to regenerate); first difference at {}",
-                out.display(),
-                first_difference(&text, &committed)
-            );
+        let mut stale = false;
+        for (path, text) in &files {
+            let committed = std::fs::read_to_string(path)
+                .map_err(|e| bad_input(format!("{}: cannot read: {e}", path.display())))?;
+            if &committed != text {
+                eprintln!(
+                    "{} differs from the derivation (run `hil map` to regenerate); first difference at {}",
+                    path.display(),
+                    first_difference(text, &committed)
+                );
+                stale = true;
+            } else if !args.json {
+                println!("{} is up to date", path.display());
+            }
+        }
+        if stale {
             return Ok(ExitCode::from(crate::exit::FAULT));
         }
-        if !args.json {
-            println!("{} is up to date", out.display());
-        }
     } else {
-        std::fs::write(&out, &text).with_context(|| format!("writing {}", out.display()))?;
+        for (path, text) in &files {
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        }
     }
     if let Some(svg) = &args.svg {
         write_svg(svg, &cal)?;
@@ -666,6 +895,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         print!("{}", report(&cal, &train));
         if !args.check {
             println!("\nwrote {}", out.display());
+            println!("wrote {}", derived_out.display());
         }
         if let Some(svg) = &args.svg {
             println!("wrote {}", svg.display());

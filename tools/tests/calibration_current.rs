@@ -1,6 +1,10 @@
-//! The committed line-pressure calibration is what `hil map` derives from the committed gear
-//! train and regulator limits (issue 2). Regenerate with `hil map` when this fails.
+//! The committed line-pressure and derived calibrations are what `hil map` derives from the
+//! committed gear train, regulator limits and hydraulics (issue 2). Regenerate with `hil map`
+//! when this fails.
 
+use controller::calibration::{
+    DerivedCalibration, CAPACITY_RESOLUTION_NM_PER_BAR, KISS_RESOLUTION_BAR, RATIO_RESOLUTION,
+};
 use controller::line_pressure::LinePressureCalibration;
 use hil_tools::map;
 
@@ -29,4 +33,58 @@ fn committed_calibration_parses_to_the_derived_values() {
         LinePressureCalibration::from_toml_str(COMMITTED, "line_pressure.toml").expect("loads");
     assert_eq!(committed, derived);
     assert_eq!(LinePressureCalibration::builtin(), derived);
+}
+
+const COMMITTED_DERIVED: &str = include_str!("../../controller/calibration/derived.toml");
+
+#[test]
+fn committed_derived_calibration_equals_derivation_from_committed_configs() {
+    let derived = map::builtin_derived_toml().expect("built-in inputs derive");
+    if derived != COMMITTED_DERIVED {
+        let line = derived
+            .lines()
+            .zip(COMMITTED_DERIVED.lines())
+            .position(|(a, b)| a != b)
+            .map_or_else(|| "length".to_string(), |i| format!("line {}", i + 1));
+        panic!(
+            "controller/calibration/derived.toml is stale (first difference at {line}); run `hil map`"
+        );
+    }
+}
+
+#[test]
+fn the_controller_reads_exactly_the_derived_values() {
+    let (cfg, _) = map::builtin_inputs().expect("built-in inputs");
+    let train = plant::transmission::GearTrain::solve(&cfg).expect("solves");
+    let hyd = map::builtin_hydraulics().expect("hydraulics");
+    let derived = map::derive_derived(&train, &hyd).expect("derives");
+    assert_eq!(DerivedCalibration::builtin().expect("loads"), derived);
+    let cal = controller::Calibration::builtin().expect("calibration");
+    assert_eq!(DerivedCalibration::of(&cal.controller), derived);
+}
+
+#[test]
+fn rounded_derived_values_are_within_half_a_step_of_the_exact_ones() {
+    // Gear ratios, kiss point and capacity are written at their published precision; the
+    // closed-loop goldens depend on those rounded values. Exact values and how far they are:
+    // ratios 4.212048 2.637311 1.799889 1.385542 1.000000 0.771930, Pkiss 1.138614 bar,
+    // C_mode 43.8116 N m/bar.
+    let (cfg, _) = map::builtin_inputs().expect("built-in inputs");
+    let train = plant::transmission::GearTrain::solve(&cfg).expect("solves");
+    let d = DerivedCalibration::builtin().expect("loads");
+    for (i, &r) in d.vehicle.gear_ratios.iter().enumerate() {
+        let exact = train.gear(i as i32 + 1).expect("gear").ratio;
+        assert!(
+            (r - exact).abs() <= 0.5 * RATIO_RESOLUTION + 1e-12,
+            "gear {}: {r} vs {exact}",
+            i + 1
+        );
+    }
+    let kiss = train.mode_clutch.kiss_pressure_pa / 1e5;
+    assert!((d.mode_change.mode_clutch_kiss_bar - kiss).abs() <= 0.5 * KISS_RESOLUTION_BAR + 1e-12);
+    let c = train.mode_clutch.capacity_nm_per_pa * 1e5;
+    assert!(
+        (d.mode_change.mode_clutch_capacity_nm_per_bar - c).abs()
+            <= 0.5 * CAPACITY_RESOLUTION_NM_PER_BAR + 1e-12
+    );
 }

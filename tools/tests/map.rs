@@ -271,9 +271,12 @@ fn bad_input_error_chain_carries_bad_input() {
 #[test]
 fn check_passes_on_a_fresh_file_and_fails_with_a_diff_on_a_stale_one() {
     let out = temp_path("line_pressure.toml");
+    let derived = temp_path("derived.toml");
     let o = hil()
         .args(["map", "--json", "--out"])
         .arg(&out)
+        .arg("--derived-out")
+        .arg(&derived)
         .output()
         .expect("runs");
     assert_eq!(
@@ -287,6 +290,8 @@ fn check_passes_on_a_fresh_file_and_fails_with_a_diff_on_a_stale_one() {
     let o = hil()
         .args(["map", "--check", "--out"])
         .arg(&out)
+        .arg("--derived-out")
+        .arg(&derived)
         .output()
         .expect("runs");
     assert_eq!(
@@ -304,13 +309,52 @@ fn check_passes_on_a_fresh_file_and_fails_with_a_diff_on_a_stale_one() {
     let o = hil()
         .args(["map", "--check", "--out"])
         .arg(&out)
+        .arg("--derived-out")
+        .arg(&derived)
         .output()
         .expect("runs");
     let _ = std::fs::remove_file(&out);
+    let _ = std::fs::remove_file(&derived);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("differs") && err.contains("slope_bar_per_nm"),
+        "{err}"
+    );
+    assert!(!err.contains("derived.toml differs"), "{err}");
+}
+
+#[test]
+fn check_fails_naming_a_stale_derived_file_and_its_key() {
+    let out = temp_path("stale-derived.line_pressure.toml");
+    let derived = temp_path("stale-derived.derived.toml");
+    let write = hil()
+        .args(["map", "--json", "--out"])
+        .arg(&out)
+        .arg("--derived-out")
+        .arg(&derived)
+        .output()
+        .expect("runs");
+    assert_eq!(write.status.code(), Some(0));
+    let text = std::fs::read_to_string(&derived).expect("reads").replacen(
+        "mode_clutch_kiss_bar = 1.139",
+        "mode_clutch_kiss_bar = 1.2",
+        1,
+    );
+    std::fs::write(&derived, text).expect("writes");
+    let o = hil()
+        .args(["map", "--check", "--out"])
+        .arg(&out)
+        .arg("--derived-out")
+        .arg(&derived)
+        .output()
+        .expect("runs");
+    let _ = std::fs::remove_file(&out);
+    let _ = std::fs::remove_file(&derived);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("stale-derived.derived.toml differs") && err.contains("mode_clutch_kiss_bar"),
         "{err}"
     );
 }

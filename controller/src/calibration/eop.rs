@@ -12,10 +12,16 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields)]
 pub struct EopCal {
     /// Displacement, cm^3 per revolution.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub displacement_cc_per_rev: f64,
     /// Lowest running speed, rpm.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub min_speed_rpm: f64,
     /// Highest speed, rpm.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub max_speed_rpm: f64,
     /// EOP on when MOP flow < this x demand.
     pub on_flow_ratio: f64,

@@ -17,12 +17,20 @@ use super::{CalibrationError, Lookup1};
 #[serde(deny_unknown_fields)]
 pub struct LcsvCal {
     /// Solenoid current breakpoints, mA.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub vfs_current_ma: Vec<f64>,
     /// Signal pressure at each current, kPa (falling: normal-high).
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub vfs_signal_kpa: Vec<f64>,
     /// Signal pressure breakpoints of the regulator gain, kPa.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub regulator_signal_kpa: Vec<f64>,
     /// Line pressure at each signal pressure, bar.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub regulator_line_bar: Vec<f64>,
     /// Lag of element pressure behind the line-pressure target (sum of the first-order time
     /// constants of regulator and element apply), s; the target leads a rising torque by it.

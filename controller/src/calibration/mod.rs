@@ -1,11 +1,15 @@
 //! Calibration of the control units: the files a TCU/HPCU ships with, never a plant model.
 //!
-//! Three files make one [`Calibration`]:
+//! Four files make one [`Calibration`]:
 //! - `line_pressure.toml`: the optimal line-pressure map per gear and mode, P_j(T_in), and the
 //!   existing law, both derived offline by `hil map` from the lever analysis (paper section 3);
-//! - `controller.toml`: shift schedule, mode-selection thresholds (PWRset_HEV, Vset_HEV, paper
-//!   section 4.2.4), power-split and mode-change settings, the TCU's copy of the normal-high VFS
-//!   characteristic, EOP settings;
+//! - `derived.toml`: every other value that follows from the plant's gear train and hydraulics
+//!   (gear ratios, the mode clutch's kiss point and capacity, the TCU's copy of the normal-high
+//!   VFS and regulator characteristics, the EOP's displacement and speed range), written by
+//!   `hil map` too;
+//! - `controller.toml`: what a calibration engineer chooses: shift schedule, mode-selection
+//!   thresholds (PWRset_HEV, Vset_HEV, paper section 4.2.4), power-split and mode-change
+//!   settings, solenoid lag, EOP switching;
 //! - `engine_ool.toml`: the engine's optimal operating line T_OOL(w_e), the torque of least
 //!   brake-specific fuel consumption at each speed, derived offline by `hil ool` from the BSFC map
 //!   (paper section 4.2.2).
@@ -22,6 +26,7 @@ use hil_common::validate::ValidationError;
 use crate::line_pressure::LinePressureCalibration;
 
 mod controller;
+mod derived;
 mod ems;
 mod eop;
 mod hpcu;
@@ -35,6 +40,11 @@ mod tcu;
 mod vehicle;
 
 pub use controller::ControllerCalibration;
+pub use derived::{
+    round_to, DerivedCalibration, DerivedEop, DerivedLcsv, DerivedModeChange, DerivedTcu,
+    DerivedVehicle, BUILTIN_DERIVED_ORIGIN, CAPACITY_RESOLUTION_NM_PER_BAR, DERIVED_FILE,
+    KISS_RESOLUTION_BAR, RATIO_RESOLUTION,
+};
 pub use ems::EmsCal;
 pub use eop::EopCal;
 pub use hpcu::HpcuCal;
@@ -49,6 +59,8 @@ pub use vehicle::VehicleCal;
 
 #[cfg(test)]
 use controller::BUILTIN_CONTROLLER;
+#[cfg(test)]
+use derived::BUILTIN_DERIVED;
 #[cfg(test)]
 use ool::BUILTIN_OOL;
 
@@ -125,7 +137,8 @@ impl Calibration {
         Ok(cal)
     }
 
-    /// Loads the three files from `dir`.
+    /// Loads the four files from `dir`: line_pressure.toml, derived.toml, controller.toml and
+    /// engine_ool.toml.
     pub fn load(dir: &Path) -> Result<Self, CalibrationError> {
         let read = |name: &str| -> Result<(String, String), CalibrationError> {
             let p = dir.join(name);
@@ -136,8 +149,10 @@ impl Calibration {
         };
         let (lp, lp_file) = read(LINE_PRESSURE_FILE)?;
         let line_pressure = LinePressureCalibration::from_toml_str(&lp, &lp_file)?;
+        let (d, d_file) = read(DERIVED_FILE)?;
+        let derived = DerivedCalibration::from_toml_str(&d, &d_file)?;
         let (c, c_file) = read(CONTROLLER_FILE)?;
-        let controller = ControllerCalibration::from_toml_str(&c, &c_file)?;
+        let controller = ControllerCalibration::from_toml_str_with(&c, &c_file, &derived)?;
         let (o, o_file) = read(OOL_FILE)?;
         let ool = OolCalibration::from_toml_str(&o, &o_file)?;
         let cal = Self {
@@ -312,20 +327,6 @@ mod tests {
             "{e}"
         );
     }
-
-    #[test]
-    fn rising_vfs_characteristic_is_refused() {
-        let e = edited(
-            "vfs_signal_kpa = [500.0, 10.0]",
-            "vfs_signal_kpa = [10.0, 500.0]",
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("vfs_signal_kpa") && e.contains("normal-high"),
-            "{e}"
-        );
-    }
 }
 
 #[cfg(test)]
@@ -346,6 +347,7 @@ mod load_tests {
         )
         .unwrap();
         std::fs::write(d.join(OOL_FILE), BUILTIN_OOL).unwrap();
+        std::fs::write(d.join(DERIVED_FILE), BUILTIN_DERIVED).unwrap();
         d
     }
 

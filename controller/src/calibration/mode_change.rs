@@ -27,8 +27,12 @@ pub struct ModeChangeCal {
     /// A start not synchronised within this is abandoned, s.
     pub crank_timeout_s: f64,
     /// Mode clutch pressure at the start of the ramp, bar.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub mode_clutch_kiss_bar: f64,
     /// Mode clutch capacity coefficient C_mode, N m per bar above the kiss point.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub mode_clutch_capacity_nm_per_bar: f64,
     /// Engagement ramp rate, bar/s.
     pub mode_clutch_ramp_bar_per_s: f64,

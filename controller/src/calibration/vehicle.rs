@@ -15,6 +15,8 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields)]
 pub struct VehicleCal {
     /// Forward gear ratios w_in / w_out, 1st first.
+    /// From `derived.toml` (refused in `controller.toml`).
+    #[serde(skip_deserializing)]
     pub gear_ratios: Vec<f64>,
     /// Final drive ratio.
     pub final_drive_ratio: f64,
