@@ -210,6 +210,23 @@ mod tests {
     }
 
     #[test]
+    fn the_tcu_starts_in_the_gear_the_plant_reports() {
+        // 4th at 60 km/h, half pedal: inside the 4th-gear band of the schedule, so no shift.
+        let mut c = ctrl(Strategy::Optimal);
+        let cmd = c.update(&state(0, 4, 60.0, 0.5, 0.0));
+        assert_eq!(cmd.gear_cmd, 4);
+        assert_eq!(c.tcu.upshifts() + c.tcu.downshifts(), 0);
+        // Neutral or a gear the calibration does not have: 1st, as for a standstill launch.
+        for gear in [0, -1, 9] {
+            let mut c = ctrl(Strategy::Optimal);
+            let mut s = state(0, 1, 0.0, 0.0, 0.0);
+            s.gear = gear;
+            let cmd = c.update(&s);
+            assert_eq!(cmd.gear_cmd, 1, "plant gear {gear}");
+        }
+    }
+
+    #[test]
     fn non_finite_state_gets_the_safe_command_and_is_counted() {
         let mut c = ctrl(Strategy::Optimal);
         let mut s = state(10, 1, 20.0, 0.3, 0.0);

@@ -139,6 +139,16 @@ impl Tcu {
         })
     }
 
+    /// Starts in the gear the plant reports on the first state, so that a run beginning in any
+    /// forward gear does not open with a shift to 1st. Neutral, reverse or a gear beyond the
+    /// calibration keep 1st, the gear a standstill launch needs.
+    fn adopt_plant_gear(&mut self, plant_gear: i32) {
+        if (1..=self.gears).contains(&plant_gear) {
+            self.gear_cmd = plant_gear;
+            self.shift_from = plant_gear;
+        }
+    }
+
     /// Gear commanded now.
     pub fn gear_cmd(&self) -> i32 {
         self.gear_cmd
@@ -162,6 +172,9 @@ impl Tcu {
     /// One update, after the HPCU's. Never allocates.
     pub fn update(&mut self, s: &PlantState, h: &HpcuOutput) -> TcuOutput {
         let step = s.header.step;
+        if self.last_step.is_none() {
+            self.adopt_plant_gear(s.gear);
+        }
         let dt = match self.last_step {
             Some(k) if step > k => (step - k) as f64 * STEP_S,
             _ => STEP_S,
