@@ -23,7 +23,8 @@ enum Command {
     Run(run::Args),
     /// Run both line-pressure strategies and compare fuel, pump energy and line pressure.
     Compare(compare::Args),
-    /// Derive the line-pressure calibration from the gear train (lever analysis).
+    /// Derive the line-pressure map (lever analysis) and every other calibration value that
+    /// follows from the gear train and hydraulics (derived.toml).
     Map(map::Args),
     /// The paper's bench test: fixed gear, stepped input torque, both strategies.
     BenchTest(bench_test::Args),

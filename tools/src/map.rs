@@ -59,8 +59,9 @@ pub struct Args {
     /// Gear-train configuration (default: the built-in plant/config/gear_train.toml).
     #[arg(long, value_name = "PATH")]
     pub gear_train: Option<PathBuf>,
-    /// Hydraulics configuration whose `[regulator]` table gives Pinit, Pmax and Phys (default:
-    /// the built-in plant/config/hydraulics.toml).
+    /// Hydraulics configuration: `[regulator]` gives Pinit, Pmax and Phys of the map, `[lcsv]`,
+    /// `[regulator]` and `[eop]` the derived VFS, regulator and EOP values (default: the built-in
+    /// plant/config/hydraulics.toml).
     #[arg(long, value_name = "PATH")]
     pub hydraulics: Option<PathBuf>,
     /// Calibration file to write (default: controller/calibration/line_pressure.toml in this
