@@ -1,6 +1,6 @@
-//! The TCU carries its own copy of the line-pressure solenoid's characteristic in
-//! controller.toml; it must agree with the plant's solenoid and regulator in hydraulics.toml,
-//! or every line-pressure command lands at the wrong pressure.
+//! The TCU carries its own copy of the line-pressure solenoid's characteristic, which `hil map`
+//! writes into derived.toml from hydraulics.toml; it must agree with the plant's solenoid and
+//! regulator, or every line-pressure command lands at the wrong pressure.
 
 use controller::vfs::InverseVfs;
 use controller::Calibration;

@@ -36,7 +36,7 @@ pub const CAPACITY_RESOLUTION_NM_PER_BAR: f64 = 1.0e-2;
 
 /// Keys of `derived.toml` (dotted, as in `controller.toml`), for the hint on a derived key found
 /// in `controller.toml`.
-pub const DERIVED_KEYS: [&str; 10] = [
+pub(crate) const DERIVED_KEYS: [&str; 10] = [
     "vehicle.gear_ratios",
     "mode_change.mode_clutch_kiss_bar",
     "mode_change.mode_clutch_capacity_nm_per_bar",

@@ -65,7 +65,8 @@ use derived::BUILTIN_DERIVED;
 use ool::BUILTIN_OOL;
 
 /// Relative tolerance between the controller's gear ratios and the line-pressure map's (the map
-/// carries the lever-analysis ratios; the controller the published, rounded ones).
+/// carries the lever-analysis ratios; derived.toml the same rounded to the published precision,
+/// at most 6.5e-4 relative apart for the A6MF2H's 6th gear).
 const RATIO_TOLERANCE: f64 = 2.0e-3;
 
 /// File name of the controller calibration inside a calibration directory.
