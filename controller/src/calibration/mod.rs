@@ -117,7 +117,7 @@ pub enum CalibrationError {
 pub struct Calibration {
     /// Optimal and existing line-pressure laws, engagement chart.
     pub line_pressure: LinePressureCalibration,
-    /// Shift schedule, HPCU/EMS/TCU settings.
+    /// Shift schedule, HPCU/EMS/TCU settings: controller.toml completed by derived.toml.
     pub controller: ControllerCalibration,
     /// Engine optimal operating line.
     pub ool: OolCalibration,
