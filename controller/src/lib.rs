@@ -15,6 +15,7 @@ pub mod calibration;
 pub mod ems;
 pub mod hpcu;
 pub mod line_pressure;
+pub mod pressure_law;
 pub mod shift_schedule;
 pub mod tcu;
 pub mod vfs;

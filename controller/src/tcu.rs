@@ -39,7 +39,7 @@ use shm_schema::{ControlCommand, PlantState, ShiftPhase, Strategy, MAX_ELEMENTS,
 
 use crate::calibration::{Calibration, CalibrationError};
 use crate::hpcu::HpcuOutput;
-use crate::line_pressure::LinePressureCalibration;
+use crate::pressure_law::LinePressureLaw;
 use crate::shift_schedule::ShiftSchedule;
 use crate::vfs::InverseVfs;
 
@@ -69,7 +69,7 @@ pub struct TcuOutput {
 /// The transmission control unit.
 #[derive(Debug, Clone)]
 pub struct Tcu {
-    lp: LinePressureCalibration,
+    law: LinePressureLaw,
     schedule: ShiftSchedule,
     vfs: InverseVfs,
     strategy: Strategy,
@@ -79,9 +79,7 @@ pub struct Tcu {
     standstill_mps: f64,
     pmax_hold_steps: u64,
     min_shift_steps: u64,
-    lead_s: f64,
     oncoming_ramp_pa_s: f64,
-    reserve: f64,
     eop_d_m3_per_rev: f64,
     eop_min_rad_s: f64,
     eop_max_rad_s: f64,
@@ -93,7 +91,6 @@ pub struct Tcu {
     shift_start: Option<u64>,
     shift_from: i32,
     eop_on: bool,
-    last_t_map: f64,
     last_step: Option<u64>,
     upshifts: u64,
     downshifts: u64,
@@ -109,7 +106,7 @@ impl Tcu {
         let eop = &c.tcu.eop;
         let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
         Ok(Self {
-            lp: cal.line_pressure.clone(),
+            law: LinePressureLaw::new(cal, strategy),
             schedule,
             vfs,
             strategy,
@@ -119,9 +116,7 @@ impl Tcu {
             standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
             pmax_hold_steps: steps(c.tcu.pmax_hold_s),
             min_shift_steps: steps(c.tcu.min_shift_interval_s),
-            lead_s: c.tcu.lcsv.pressure_lag_s,
             oncoming_ramp_pa_s: c.tcu.oncoming_ramp_bar_per_s * 1e5,
-            reserve: c.tcu.torque_reserve_factor,
             eop_d_m3_per_rev: eop.displacement_cc_per_rev * 1.0e-6,
             eop_min_rad_s: eop.min_speed_rpm * RPM_TO_RAD_S,
             eop_max_rad_s: eop.max_speed_rpm * RPM_TO_RAD_S,
@@ -132,7 +127,6 @@ impl Tcu {
             shift_start: None,
             shift_from: 1,
             eop_on: true,
-            last_t_map: 0.0,
             last_step: None,
             upshifts: 0,
             downshifts: 0,
@@ -220,9 +214,7 @@ impl Tcu {
             (h.motor_torque_nm, h.motor_torque_nm.abs())
         };
         let _ = t_in;
-        let rate = ((t_map - self.last_t_map) / dt).max(0.0);
-        self.last_t_map = t_map;
-        let t_lookup = self.reserve * (t_map + self.lead_s * rate);
+        let t_lookup = self.law.torque_for_map(t_map, dt);
 
         // Element pressures: the gear's elements fully applied (the plant caps them at line
         // pressure); during a shift the on-coming ones ramp from the pressure that holds the
@@ -230,13 +222,18 @@ impl Tcu {
         let mut element = [0.0; MAX_ELEMENTS];
         let oncoming_pa = if shifting {
             let t = since_shift.min(u64::MAX / 2) as f64 * STEP_S;
-            (self.lp.optimal_pa(self.gear_cmd, false, t_lookup) + self.oncoming_ramp_pa_s * t)
+            (self
+                .law
+                .calibration()
+                .optimal_pa(self.gear_cmd, false, t_lookup)
+                + self.oncoming_ramp_pa_s * t)
                 .min(self.p_max_pa)
         } else {
             self.p_max_pa
         };
-        let from = self.lp.engaged_slots(self.shift_from);
-        for &slot in self.lp.engaged_slots(self.gear_cmd) {
+        let lp = self.law.calibration();
+        let from = lp.engaged_slots(self.shift_from);
+        for &slot in lp.engaged_slots(self.gear_cmd) {
             if slot < MAX_ELEMENTS {
                 element[slot] = if shifting && !from.contains(&slot) {
                     oncoming_pa
@@ -260,20 +257,20 @@ impl Tcu {
         } else if standstill {
             self.p_init_pa
         } else {
-            match self.strategy {
-                Strategy::Existing => self.lp.existing_pa(t_lookup),
-                Strategy::Optimal => {
-                    let mut p = self
-                        .lp
-                        .optimal_pa(self.gear_cmd, h.clutch_engaged, t_lookup);
-                    if shifting && (1..=self.gears).contains(&s.gear) && s.gear != self.gear_cmd {
-                        p = p.max(self.lp.optimal_pa(s.gear, h.clutch_engaged, t_lookup));
-                    }
-                    p
-                }
+            let mut p = self
+                .law
+                .pressure_pa(self.gear_cmd, h.clutch_engaged, t_lookup);
+            // Optimal: until the off-going gear is released, hold what it needs too.
+            if self.strategy == Strategy::Optimal
+                && shifting
+                && (1..=self.gears).contains(&s.gear)
+                && s.gear != self.gear_cmd
+            {
+                p = p.max(self.law.pressure_pa(s.gear, h.clutch_engaged, t_lookup));
             }
+            p
         };
-        let target = target.clamp(self.p_init_pa, self.p_max_pa);
+        let target = self.law.clamp_pa(target);
         let lcsv_current_a = if pmax_hold {
             0.0
         } else {
@@ -324,6 +321,6 @@ impl Tcu {
 impl Tcu {
     /// Element slots engaged in `gear` (empty for an unknown gear).
     pub fn engaged_slots(&self, gear: i32) -> &[usize] {
-        self.lp.engaged_slots(gear)
+        self.law.calibration().engaged_slots(gear)
     }
 }

@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
+use controller::pressure_law::LinePressureLaw;
 use controller::vfs::InverseVfs;
 use controller::Calibration;
 use plant::config::PlantConfig;
@@ -254,6 +255,7 @@ pub fn run_bench(
     let lp = &cal.line_pressure;
     let tcu = &cal.controller.tcu;
     let vfs = InverseVfs::new(&tcu.lcsv, "controller.toml").context("inverse VFS")?;
+    let mut law = LinePressureLaw::new(cal, strategy);
     let p_max = lp.p_max_pa();
     let slots = lp.engaged_slots(gear).to_vec();
     let eop_speed = 2500.0 * std::f64::consts::TAU / 60.0;
@@ -264,7 +266,6 @@ pub fn run_bench(
     let mut max_dw: f64 = 0.0;
     let mut samples = Vec::new();
     let mut slip0 = plant.totals().slip_events;
-    let mut last_t_map = 0.0;
     for k in 0..steps {
         if k == settle_steps {
             slip0 = plant.totals().slip_events;
@@ -272,17 +273,9 @@ pub fn run_bench(
         let s = plant.sensors();
         let t = k as f64 * STEP_S;
         let torque = bench.torque_at(t);
-        // The TCU's torque for the map: reserve factor times the torque plus the pressure lag's
-        // lead on a rising torque (controller/src/tcu.rs does the same).
-        let t_map = torque.abs();
-        let rate = ((t_map - last_t_map) / STEP_S).max(0.0);
-        last_t_map = t_map;
-        let t_lookup = tcu.torque_reserve_factor * (t_map + tcu.lcsv.pressure_lag_s * rate);
-        let target = match strategy {
-            Strategy::Existing => lp.existing_pa(t_lookup),
-            Strategy::Optimal => lp.optimal_pa(gear, hev, t_lookup),
-        }
-        .clamp(lp.p_init_pa(), p_max);
+        // The TCU's own law: reserve, lead on a rising torque, the strategy's map, clamping.
+        let t_lookup = law.torque_for_map(torque.abs(), STEP_S);
+        let target = law.clamp_pa(law.pressure_pa(gear, hev, t_lookup));
         let mut element = [0.0; MAX_ELEMENTS];
         for &i in &slots {
             if i < MAX_ELEMENTS {
