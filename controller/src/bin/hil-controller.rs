@@ -38,18 +38,9 @@ struct Args {
     /// The plant paces in real time (lets auto choose event waits).
     #[arg(long)]
     realtime: bool,
-    /// Pin to this core index.
-    #[arg(long)]
-    pin_core: Option<usize>,
-    /// True when the plant is pinned to another core (lets auto choose spin).
-    #[arg(long)]
-    peer_on_other_core: bool,
-    /// Request SCHED_FIFO at this priority (1-99); polling waits then become event waits.
-    #[arg(long)]
-    rt_priority: Option<i32>,
-    /// Lock all pages in RAM (mlockall).
-    #[arg(long)]
-    mlock: bool,
+    /// Core pinning, SCHED_FIFO and mlockall.
+    #[command(flatten)]
+    placement: rt::ProcessPlacement,
     /// Calibration folder (line_pressure.toml, controller.toml, ...); default: built in.
     #[arg(long)]
     calibration: Option<PathBuf>,
@@ -113,17 +104,13 @@ fn run(args: &Args) -> Result<u8, Failure> {
     .map_err(bad)?;
     let mut ctrl = Controller::try_new(cal, strategy).map_err(bad)?;
 
-    let fifo = rt::apply_process_setup(
-        "hil-controller",
-        args.pin_core,
-        args.mlock,
-        args.rt_priority,
-    )
-    .map_err(|e| bad(anyhow::anyhow!(e)))?;
-    let mut wait = args.wait.resolve(
-        args.realtime,
-        args.pin_core.is_some() && args.peer_on_other_core,
-    );
+    let fifo = args
+        .placement
+        .apply("hil-controller")
+        .map_err(|e| bad(anyhow::anyhow!(e)))?;
+    let mut wait = args
+        .wait
+        .resolve(args.realtime, args.placement.pinned_apart());
     if fifo && wait != WaitStrategy::Event {
         eprintln!(
             "hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling"

@@ -104,3 +104,33 @@ pub fn apply_process_setup(
         }
     }
 }
+
+/// A process's real-time placement as both binaries take it on their command lines.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
+pub struct ProcessPlacement {
+    /// Pin to this core index.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub pin_core: Option<usize>,
+    /// True when the peer process is pinned to another core (lets `--wait auto` choose spin).
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub peer_on_other_core: bool,
+    /// Request SCHED_FIFO at this priority (1-99); polling waits then become event waits.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub rt_priority: Option<i32>,
+    /// Lock all pages in RAM (mlockall).
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub mlock: bool,
+}
+
+impl ProcessPlacement {
+    /// True when this process and its peer are pinned to distinct cores.
+    pub fn pinned_apart(&self) -> bool {
+        self.pin_core.is_some() && self.peer_on_other_core
+    }
+
+    /// Applies it ([`apply_process_setup`]); returns whether SCHED_FIFO was granted.
+    pub fn apply(&self, who: &str) -> Result<bool, String> {
+        apply_process_setup(who, self.pin_core, self.mlock, self.rt_priority)
+    }
+}

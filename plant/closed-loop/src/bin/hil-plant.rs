@@ -48,18 +48,9 @@ struct Args {
     /// How to wait for commands.
     #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
     wait: WaitChoice,
-    /// Pin the stepping thread to this core index.
-    #[arg(long)]
-    pin_core: Option<usize>,
-    /// True when the controller is pinned to another core (lets auto choose spin).
-    #[arg(long)]
-    peer_on_other_core: bool,
-    /// Request SCHED_FIFO at this priority (1-99); polling waits then become event waits.
-    #[arg(long)]
-    rt_priority: Option<i32>,
-    /// Lock all pages in RAM (mlockall).
-    #[arg(long)]
-    mlock: bool,
+    /// Core pinning, SCHED_FIFO and mlockall.
+    #[command(flatten)]
+    placement: rt::ProcessPlacement,
     /// Run directory.
     #[arg(long)]
     out: PathBuf,
@@ -126,7 +117,7 @@ fn main() -> ExitCode {
 fn choose_wait(args: &Args, fifo: bool) -> WaitStrategy {
     let w = args.wait.resolve(
         args.pacing == Pacing::Realtime,
-        args.pin_core.is_some() && args.peer_on_other_core,
+        args.placement.pinned_apart(),
     );
     if fifo && w != WaitStrategy::Event {
         eprintln!("hil-plant: SCHED_FIFO granted: waiting on events instead of {w} polling");
@@ -172,7 +163,9 @@ fn run(args: Args) -> Result<u8, LoopError> {
         duration_s: args.duration,
     };
     let setup = build_plant(&inputs, &opts)?;
-    let fifo = rt::apply_process_setup("hil-plant", args.pin_core, args.mlock, args.rt_priority)
+    let fifo = args
+        .placement
+        .apply("hil-plant")
         .map_err(LoopError::BadInput)?;
     let wait = choose_wait(&args, fifo);
     match shm_transport::cleanup_stale_resources() {
