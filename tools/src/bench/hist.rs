@@ -13,6 +13,7 @@ use anyhow::{Context, Result};
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::Histogram;
+use serde::ser::{SerializeMap, Serializer};
 use serde::Serialize;
 
 /// Highest value a histogram holds, ns (60 s); larger samples are clamped to it.
@@ -74,6 +75,93 @@ impl Percentiles {
             mean_us: h.mean() / 1_000.0,
         }
     }
+}
+
+/// Percentiles written flat into the enclosing JSON object, for scripts that read one number:
+/// `<prefix>_p50_us`, `<prefix>_p99_us`, `<prefix>_p99_9_us`, `<prefix>_p99_99_us` and
+/// `<prefix>_max_us` (no count, no mean). Use it with `#[serde(flatten)]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flat {
+    /// Key prefix.
+    pub prefix: &'static str,
+    /// The figures, us.
+    pub pct: Percentiles,
+}
+
+impl Flat {
+    fn entries<M: SerializeMap>(&self, m: &mut M) -> Result<(), M::Error> {
+        let p = &self.pct;
+        for (suffix, v) in [
+            ("p50_us", p.p50_us),
+            ("p99_us", p.p99_us),
+            ("p99_9_us", p.p99_9_us),
+            ("p99_99_us", p.p99_99_us),
+            ("max_us", p.max_us),
+        ] {
+            m.serialize_entry(&format!("{}_{suffix}", self.prefix), &v)?;
+        }
+        Ok(())
+    }
+}
+
+impl Serialize for Flat {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(5))?;
+        self.entries(&mut m)?;
+        m.end()
+    }
+}
+
+/// One histogram's percentiles reported twice in the enclosing JSON object: nested under
+/// `<key>` (every field of [`Percentiles`]) and flat as `<key>_p50_us` .. `<key>_max_us`
+/// (see [`Flat`]). Use it with `#[serde(flatten)]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Figure {
+    /// Key of the nested object and prefix of the flat keys.
+    pub key: &'static str,
+    /// The figures, us.
+    pub pct: Percentiles,
+}
+
+impl Figure {
+    /// The percentiles of `h` under `key`.
+    pub fn of(key: &'static str, h: &Histogram<u64>) -> Self {
+        Self {
+            key,
+            pct: Percentiles::of(h),
+        }
+    }
+}
+
+impl Serialize for Figure {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(6))?;
+        m.serialize_entry(self.key, &self.pct)?;
+        Flat {
+            prefix: self.key,
+            pct: self.pct,
+        }
+        .entries(&mut m)?;
+        m.end()
+    }
+}
+
+/// A histogram kept for the interval logs and the percentile plot.
+pub struct Kept {
+    /// Report key of the part (names its `<part>.hlog`).
+    pub part: &'static str,
+    /// Tag of the histogram in the log.
+    pub tag: &'static str,
+    /// Curve label in the plot.
+    pub label: String,
+    /// Values, ns.
+    pub hist: Histogram<u64>,
+    /// Start of the measurement since the bench started.
+    pub start: Duration,
+    /// Length of the measurement.
+    pub duration: Duration,
+    /// Whether the plot shows it.
+    pub plot: bool,
 }
 
 /// One histogram to be written into an interval log.

@@ -1,29 +1,165 @@
 //! The bench's report: the goals marked met or not, the terminal table, the default
 //! output folder's time stamp.
 
+use std::collections::BTreeMap;
+use std::fmt::Display;
 use std::time::SystemTime;
 
-use serde_json::{json, Map, Value};
+use serde::Serialize;
 
-/// The goals, each as met / not met / null when a part did not run. Reported, never
-/// asserted.
-pub fn goals(report: &Map<String, Value>) -> Value {
-    let num = |part: &str, key: &str| {
-        report
-            .get(part)
-            .and_then(|p| p.get(key))
-            .and_then(Value::as_f64)
-    };
-    let cmp = |v: Option<bool>| v.map(Value::Bool).unwrap_or(Value::Null);
-    json!({
-        "lockstep_ratio_max": LOCKSTEP_RATIO_GOAL,
-        "lockstep_within_ratio": cmp(num("lockstep", "ratio_to_limit").map(|r| r <= LOCKSTEP_RATIO_GOAL)),
-        "overruns_within_timer_baseline": cmp(
-            num("realtime", "overruns").zip(num("host", "timer_late_over_period")).map(|(o, t)| o <= t)
-        ),
-        "turnaround_p99_max_us": TURNAROUND_P99_GOAL_US,
-        "turnaround_p99_within": cmp(num("realtime", "turnaround_p99_us").map(|t| t < TURNAROUND_P99_GOAL_US)),
-    })
+use super::hist::Percentiles;
+use super::parts::{HostPart, IpcPart, LockstepPart, RealtimePart, StepCostPart};
+
+/// One part's outcome: its figures, or the error it failed with (written `{"error": ...}`).
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum Outcome<T> {
+    /// The part ran.
+    Done(T),
+    /// The part failed; the others still ran.
+    Failed {
+        /// The error with its causes.
+        error: String,
+    },
+}
+
+impl<T> Outcome<T> {
+    /// The figures when the part ran.
+    pub fn done(&self) -> Option<&T> {
+        match self {
+            Self::Done(t) => Some(t),
+            Self::Failed { .. } => None,
+        }
+    }
+}
+
+/// The parts that were selected, each with its outcome (None: not selected, no key written).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Parts {
+    /// Host facts and the timer baseline.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub host: Option<Outcome<HostPart>>,
+    /// The IPC floor.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ipc_limit: Option<Outcome<IpcPart>>,
+    /// The in-process step.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step_cost: Option<Outcome<StepCostPart>>,
+    /// The lockstep run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lockstep: Option<Outcome<LockstepPart>>,
+    /// The real-time run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<Outcome<RealtimePart>>,
+}
+
+fn done<T>(p: &Option<Outcome<T>>) -> Option<&T> {
+    p.as_ref().and_then(Outcome::done)
+}
+
+fn failed<T>(p: &Option<Outcome<T>>) -> bool {
+    matches!(p, Some(Outcome::Failed { .. }))
+}
+
+impl Parts {
+    /// Figures of the host part, if it ran.
+    pub fn host(&self) -> Option<&HostPart> {
+        done(&self.host)
+    }
+    /// Figures of the ipc_limit part, if it ran.
+    pub fn ipc_limit(&self) -> Option<&IpcPart> {
+        done(&self.ipc_limit)
+    }
+    /// Figures of the step_cost part, if it ran.
+    pub fn step_cost(&self) -> Option<&StepCostPart> {
+        done(&self.step_cost)
+    }
+    /// Figures of the lockstep part, if it ran.
+    pub fn lockstep(&self) -> Option<&LockstepPart> {
+        done(&self.lockstep)
+    }
+    /// Figures of the realtime part, if it ran.
+    pub fn realtime(&self) -> Option<&RealtimePart> {
+        done(&self.realtime)
+    }
+
+    /// Report keys of the parts that failed, in the order they ran.
+    pub fn failed(&self) -> Vec<&'static str> {
+        [
+            ("host", failed(&self.host)),
+            ("ipc_limit", failed(&self.ipc_limit)),
+            ("step_cost", failed(&self.step_cost)),
+            ("lockstep", failed(&self.lockstep)),
+            ("realtime", failed(&self.realtime)),
+        ]
+        .into_iter()
+        .filter_map(|(k, f)| f.then_some(k))
+        .collect()
+    }
+}
+
+/// The whole report: bench.json and `--json` stdout.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Whether every part was shortened (--quick).
+    pub quick: bool,
+    /// The parts, each under its own key.
+    #[serde(flatten)]
+    pub parts: Parts,
+    /// Report keys of the parts that failed.
+    pub failed_parts: Vec<&'static str>,
+    /// The goals, met or not.
+    pub goals: Goals,
+    /// Wall time of the whole bench, s.
+    pub wall_s: f64,
+    /// Output folder.
+    pub out_dir: String,
+    /// Interval log file name by part key.
+    pub hlog_files: BTreeMap<&'static str, String>,
+    /// File name of the percentile plot.
+    pub plot: &'static str,
+}
+
+/// The goals, each as met / not met / None (null) when a part did not run. Reported,
+/// never asserted.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Goals {
+    /// Goal on lockstep's ratio_to_limit.
+    pub lockstep_ratio_max: f64,
+    /// lockstep ratio_to_limit <= lockstep_ratio_max.
+    pub lockstep_within_ratio: Option<bool>,
+    /// realtime overruns <= host timer wake-ups more than one period late.
+    pub overruns_within_timer_baseline: Option<bool>,
+    /// Goal on the real-time turnaround p99, us.
+    pub turnaround_p99_max_us: f64,
+    /// realtime turnaround p99 < turnaround_p99_max_us.
+    pub turnaround_p99_within: Option<bool>,
+}
+
+/// A figure as JSON reports it: None for a non-finite value (written null).
+fn finite(x: Option<f64>) -> Option<f64> {
+    x.filter(|v| v.is_finite())
+}
+
+impl Goals {
+    /// The goals of the parts that ran.
+    pub fn of(parts: &Parts) -> Self {
+        let ratio = finite(parts.lockstep().and_then(|l| l.ratio_to_limit));
+        let overruns = parts.realtime().map(|r| r.overruns);
+        let late = parts.host().map(|h| h.timer_late_over_period);
+        let p99 = finite(realtime_turnaround(parts).map(|p| p.p99_us));
+        Self {
+            lockstep_ratio_max: LOCKSTEP_RATIO_GOAL,
+            lockstep_within_ratio: ratio.map(|r| r <= LOCKSTEP_RATIO_GOAL),
+            overruns_within_timer_baseline: overruns.zip(late).map(|(o, t)| o <= t),
+            turnaround_p99_max_us: TURNAROUND_P99_GOAL_US,
+            turnaround_p99_within: p99.map(|t| t < TURNAROUND_P99_GOAL_US),
+        }
+    }
+}
+
+fn realtime_turnaround(parts: &Parts) -> Option<&Percentiles> {
+    parts.realtime()?.turnaround.as_ref().map(|f| &f.pct)
 }
 
 /// Goal: lockstep per-step time within this factor of (RTT p50 + step p50).
@@ -31,126 +167,127 @@ const LOCKSTEP_RATIO_GOAL: f64 = 1.3;
 /// Goal: real-time turnaround p99 below this, us.
 const TURNAROUND_P99_GOAL_US: f64 = 100.0;
 
-pub fn render_table(report: &Map<String, Value>) -> String {
-    let mut s = String::new();
-    let rows: [(&str, &[&str], &str); 13] = [
-        ("host", &["timer", "late"], "host timer lateness"),
+/// A float as the table shows it: three decimals, n/a when absent or not finite.
+fn f3(x: Option<f64>) -> String {
+    match finite(x) {
+        Some(x) => format!("{x:.3}"),
+        None => "n/a".into(),
+    }
+}
+
+/// A count as the table shows it, n/a when absent.
+fn int<T: Display>(x: Option<T>) -> String {
+    x.map_or_else(|| "n/a".into(), |v| v.to_string())
+}
+
+/// The terminal table: one row per histogram, then a line per part. A part that failed has no
+/// rows, and n/a in its line.
+pub fn render_table(report: &BenchReport) -> String {
+    let p = &report.parts;
+    let (host, ipc, step) = (p.host(), p.ipc_limit(), p.step_cost());
+    let (lock, rt) = (p.lockstep(), p.realtime());
+    let pct = |f: &Option<super::hist::Figure>| f.as_ref().map(|f| f.pct);
+    let rows: [(&str, Option<Percentiles>); 13] = [
+        ("host timer lateness", host.map(|h| h.timer.late)),
         (
-            "host",
-            &["timer", "sleep_overshoot"],
             "host nanosleep overshoot",
+            host.map(|h| h.timer.sleep_overshoot),
         ),
-        ("ipc_limit", &["rtt"], "ipc-limit RTT"),
-        ("ipc_limit", &["event_rtt"], "ipc-limit RTT (event wait)"),
-        ("step_cost", &["step"], "step-cost plant+controller"),
-        ("step_cost", &["plant"], "step-cost plant"),
-        ("step_cost", &["controller"], "step-cost controller"),
-        ("lockstep", &["turnaround"], "lockstep turnaround"),
-        ("lockstep", &["plant_step"], "lockstep plant step"),
-        ("realtime", &["tick_lateness"], "realtime tick lateness"),
-        ("realtime", &["turnaround"], "realtime turnaround"),
-        ("realtime", &["plant_step"], "realtime plant step"),
+        ("ipc-limit RTT", ipc.map(|i| i.rtt.pct)),
         (
-            "realtime",
-            &["command_delivery"],
+            "ipc-limit RTT (event wait)",
+            ipc.and_then(|i| i.event.as_ref()).map(|e| e.event_rtt.pct),
+        ),
+        ("step-cost plant+controller", step.map(|s| s.step.pct)),
+        ("step-cost plant", step.map(|s| s.plant.pct)),
+        ("step-cost controller", step.map(|s| s.controller.pct)),
+        ("lockstep turnaround", lock.and_then(|l| pct(&l.turnaround))),
+        ("lockstep plant step", lock.and_then(|l| pct(&l.plant_step))),
+        (
+            "realtime tick lateness",
+            rt.and_then(|r| pct(&r.tick_lateness)),
+        ),
+        ("realtime turnaround", rt.and_then(|r| pct(&r.turnaround))),
+        ("realtime plant step", rt.and_then(|r| pct(&r.plant_step))),
+        (
             "realtime command delivery",
+            rt.and_then(|r| pct(&r.command_delivery)),
         ),
     ];
+    let mut s = String::new();
     s.push_str(&format!(
         "{:<28} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
         "figure (us)", "count", "p50", "p99", "p99.9", "p99.99", "max"
     ));
-    for (part, path, label) in rows {
-        let Some(mut v) = report.get(part) else {
+    for (label, v) in rows {
+        let Some(v) = v else {
             continue;
         };
-        let mut found = true;
-        for k in path {
-            match v.get(*k) {
-                Some(x) => v = x,
-                None => found = false,
-            }
-        }
-        if !found {
-            continue;
-        }
-        let f = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
         s.push_str(&format!(
             "{:<28} {:>9} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2}\n",
-            label,
-            f("count"),
-            f("p50_us"),
-            f("p99_us"),
-            f("p99_9_us"),
-            f("p99_99_us"),
-            f("max_us")
+            label, v.count, v.p50_us, v.p99_us, v.p99_9_us, v.p99_99_us, v.max_us
         ));
     }
-    let get = |part: &str, key: &str| report.get(part).and_then(|p| p.get(key)).cloned();
-    let show = |v: Option<Value>| match v {
-        Some(Value::Number(n)) => match n.as_f64() {
-            Some(x) if n.is_f64() => format!("{x:.3}"),
-            _ => n.to_string(),
-        },
-        Some(Value::Null) | None => "n/a".into(),
-        Some(Value::String(t)) => t,
-        Some(v) => v.to_string(),
-    };
-    if let Some(h) = report.get("host") {
+    let late_over_period = int(host.map(|h| h.timer_late_over_period));
+    if p.host.is_some() {
+        let info = host.map(|h| &h.info);
         s.push_str(&format!(
             "host: {} cores, kernel {}, {}, sched_rt_runtime_us {}, timer slack {} ns; timer wake-ups > 1 period late: {}\n",
-            show(h.get("cores").cloned()),
-            h.get("kernel").and_then(Value::as_str).unwrap_or("?"),
-            h.get("preemption").and_then(Value::as_str).unwrap_or("?"),
-            show(h.get("sched_rt_runtime_us").cloned()),
-            show(h.get("timer_slack_ns").cloned()),
-            show(h.get("timer_late_over_period").cloned()),
+            int(info.map(|i| i.cores)),
+            info.map_or("?", |i| i.kernel.as_str()),
+            info.map_or("?", |i| i.preemption.as_str()),
+            int(info.and_then(|i| i.sched_rt_runtime_us)),
+            int(info.and_then(|i| i.timer_slack_ns)),
+            late_over_period,
         ));
     }
-    let steal: Vec<String> = ["host", "ipc_limit", "step_cost", "lockstep", "realtime"]
-        .iter()
-        .filter_map(|p| {
-            let v = report.get(*p)?.get("steal_pct")?.as_f64()?;
-            Some(format!("{p} {v:.1}%"))
-        })
-        .collect();
+    let steal: Vec<String> = [
+        ("host", host.and_then(|h| h.steal_pct)),
+        ("ipc_limit", ipc.and_then(|i| i.steal_pct)),
+        ("step_cost", step.and_then(|x| x.steal_pct)),
+        ("lockstep", lock.and_then(|l| l.steal_pct)),
+        ("realtime", rt.and_then(|r| r.steal_pct)),
+    ]
+    .into_iter()
+    .filter_map(|(part, v)| Some(format!("{part} {:.1}%", finite(v)?)))
+    .collect();
     if !steal.is_empty() {
         s.push_str(&format!(
             "CPU time stolen by the hypervisor during each part: {}\n",
             steal.join(", ")
         ));
     }
-    if report.contains_key("ipc_limit") {
+    if p.ipc_limit.is_some() {
         s.push_str(&format!(
             "ipc-limit: wait {}, {} round trips/s\n",
-            show(get("ipc_limit", "wait")),
-            show(get("ipc_limit", "round_trips_per_s"))
+            ipc.map_or("n/a", |i| i.wait),
+            f3(ipc.map(|i| i.round_trips_per_s))
         ));
     }
-    if report.contains_key("lockstep") {
+    if p.lockstep.is_some() {
         s.push_str(&format!(
             "lockstep: {} steps in {} s = {} steps/s; {} us/step against limit {} us (RTT p50 + step p50): ratio {} (goal <= 1.3); medians only {}\n",
-            show(get("lockstep", "steps")),
-            show(get("lockstep", "wall_s")),
-            show(get("lockstep", "steps_per_s")),
-            show(get("lockstep", "per_step_us")),
-            show(get("lockstep", "limit_per_step_us")),
-            show(get("lockstep", "ratio_to_limit")),
-            show(get("lockstep", "ratio_of_medians")),
+            int(lock.map(|l| l.steps)),
+            f3(lock.map(|l| l.wall_s)),
+            f3(lock.map(|l| l.steps_per_s)),
+            f3(lock.map(|l| l.per_step_us)),
+            f3(lock.and_then(|l| l.limit_per_step_us)),
+            f3(lock.and_then(|l| l.ratio_to_limit)),
+            f3(lock.and_then(|l| l.ratio_of_medians)),
         ));
     }
-    if report.contains_key("realtime") {
+    if p.realtime.is_some() {
         s.push_str(&format!(
             "realtime: {} steps in {} s = {} Hz; late commands {}, overruns {} ({}), longest overrun run {}; goals: overruns <= timer late-over-period {}, turnaround p99 {} us < 100\n",
-            show(get("realtime", "steps")),
-            show(get("realtime", "wall_s")),
-            show(get("realtime", "loop_rate_hz")),
-            show(get("realtime", "late_commands")),
-            show(get("realtime", "overruns")),
-            get("realtime", "overruns_source").and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
-            show(get("realtime", "longest_overrun_run")),
-            show(get("host", "timer_late_over_period")),
-            show(get("realtime", "turnaround_p99_us")),
+            int(rt.map(|r| r.steps)),
+            f3(rt.map(|r| r.wall_s)),
+            f3(rt.map(|r| r.loop_rate_hz)),
+            int(rt.map(|r| r.late_commands)),
+            int(rt.map(|r| r.overruns)),
+            rt.map_or("", |r| r.overruns_source),
+            int(rt.map(|r| r.longest_overrun_run)),
+            late_over_period,
+            f3(realtime_turnaround(p).map(|t| t.p99_us)),
         ));
     }
     s
