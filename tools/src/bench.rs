@@ -381,3 +381,20 @@ fn write_outputs(
     std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parts_parse_by_name_and_an_unknown_one_names_the_allowed() {
+        for p in Part::ALL {
+            assert_eq!(Part::parse(p.as_str()).unwrap(), p);
+        }
+        let e = Part::parse("warp").unwrap_err().0;
+        assert_eq!(
+            e,
+            "--parts 'warp': allowed host, ipc, step, lockstep, realtime"
+        );
+    }
+}

@@ -326,4 +326,43 @@ mod tests {
         assert_eq!(seen, vec![("a".into(), 1), ("b".into(), 2)]);
         std::fs::remove_dir_all(&dir).ok();
     }
+
+    #[test]
+    fn figure_writes_nested_and_flat_keys_and_flat_only_the_flat_ones() {
+        #[derive(Serialize)]
+        struct Part {
+            #[serde(flatten)]
+            rtt: Figure,
+            #[serde(flatten)]
+            late: Flat,
+            #[serde(flatten)]
+            absent: Option<Figure>,
+        }
+        let mut h = new_ns();
+        record(&mut h, 2_000);
+        let rtt = Figure::of("rtt", &h);
+        let late = Flat {
+            prefix: "timer_late",
+            pct: rtt.pct,
+        };
+        let v = serde_json::to_value(Part {
+            rtt,
+            late,
+            absent: None,
+        })
+        .unwrap();
+        let keys: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        let mut want = vec!["rtt".to_string()];
+        for prefix in ["rtt", "timer_late"] {
+            for q in ["p50_us", "p99_us", "p99_9_us", "p99_99_us", "max_us"] {
+                want.push(format!("{prefix}_{q}"));
+            }
+        }
+        want.sort_unstable();
+        assert_eq!(keys, want);
+        assert_eq!(v["rtt"]["count"], 1);
+        assert_eq!(v["rtt"], serde_json::to_value(rtt.pct).unwrap());
+        assert_eq!(v["rtt_p50_us"], v["rtt"]["p50_us"]);
+        assert_eq!(v["timer_late_max_us"], v["rtt"]["max_us"]);
+    }
 }

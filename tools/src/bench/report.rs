@@ -330,4 +330,45 @@ mod tests {
         let leap = SystemTime::UNIX_EPOCH + Duration::from_secs(1_709_164_800);
         assert_eq!(utc_stamp(leap), "20240229-000000");
     }
+
+    #[test]
+    fn a_failed_part_is_its_error_listed_with_null_goals_and_na_figures() {
+        let parts = Parts {
+            lockstep: Some(Outcome::Failed {
+                error: "lockstep part: no summary".into(),
+            }),
+            ..Parts::default()
+        };
+        assert_eq!(parts.failed(), ["lockstep"]);
+        assert!(parts.lockstep().is_none());
+        let goals = Goals::of(&parts);
+        assert_eq!(goals.lockstep_within_ratio, None);
+        let report = BenchReport {
+            quick: true,
+            failed_parts: parts.failed(),
+            goals,
+            parts,
+            wall_s: 1.5,
+            out_dir: "out".into(),
+            hlog_files: BTreeMap::new(),
+            plot: "percentiles.svg",
+        };
+        let v = serde_json::to_value(&report).unwrap();
+        assert_eq!(
+            v["lockstep"],
+            serde_json::json!({ "error": "lockstep part: no summary" })
+        );
+        for absent in ["host", "ipc_limit", "step_cost", "realtime"] {
+            assert!(v.get(absent).is_none(), "{absent} was not selected");
+        }
+        assert_eq!(v["failed_parts"], serde_json::json!(["lockstep"]));
+        assert!(v["goals"]["lockstep_within_ratio"].is_null());
+        assert_eq!(v["goals"]["lockstep_ratio_max"], 1.3);
+        let table = render_table(&report);
+        assert!(
+            table.contains("lockstep: n/a steps in n/a s = n/a steps/s"),
+            "{table}"
+        );
+        assert!(!table.contains("realtime:"), "{table}");
+    }
 }
