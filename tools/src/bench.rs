@@ -20,6 +20,12 @@
 //! log per part (`<part>.hlog`, values in ns, one tagged histogram per figure),
 //! percentiles.svg, and the lockstep/ and realtime/ run directories. The benchmark asserts no
 //! timing; it measures and reports, with the goals marked met or not under `goals`.
+//!
+//! Structure: [`main`] checks the options into a `Plan`, runs the selected parts (one
+//! function each in `parts.rs`, returning its typed figures: [`HostPart`], [`IpcPart`],
+//! [`StepCostPart`], [`LockstepPart`], [`RealtimePart`]), builds the [`BenchReport`] (each part
+//! an [`Outcome`]: its figures or its error) and writes it; `report.rs` renders the table and
+//! evaluates the [`Goals`] from the typed report. The JSON keys are the structs' field names.
 
 mod hist;
 mod host;
@@ -44,11 +50,13 @@ use shm_schema::Strategy;
 use shm_transport::WaitChoice;
 
 use crate::BadInput;
+pub use hist::{Figure, Flat, Percentiles};
 use hist::{Kept, Tagged};
+pub use host::{HostInfo, TimerSummary};
 pub use parts::{
-    EventRtt, HostPart, IpcPart, Limit, LockstepPart, Measured, Plan, RealtimePart, RunOutcome,
-    StepCostPart,
+    EventRtt, HostPart, IpcPart, LockstepPart, RealtimePart, RunOutcome, StepCostPart,
 };
+use parts::{Limit, Measured, Plan};
 use report::render_table;
 pub use report::utc_stamp;
 pub use report::{BenchReport, Goals, Outcome, Parts};
@@ -73,8 +81,8 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = WaitChoice::Auto)]
     pub wait: WaitChoice,
     /// Parts to run, comma-separated: host, ipc, step, lockstep, realtime (default all).
-    #[arg(long, value_delimiter = ',')]
-    pub parts: Vec<String>,
+    #[arg(long, value_delimiter = ',', value_parser = Part::parse)]
+    pub parts: Vec<Part>,
     /// Final busy-wait before each release of the timer baseline, us (the plant server's
     /// real-time loop spins its default 150 us).
     #[arg(long, default_value_t = 150)]
@@ -141,14 +149,15 @@ impl Part {
         }
     }
 
-    /// Parses one `--parts` name; an unknown one is bad input naming the allowed values.
-    pub fn parse(name: &str) -> Result<Part, BadInput> {
+    /// Parses one `--parts` name; an unknown one is refused naming the allowed values (clap
+    /// exits 2 with it).
+    pub fn parse(name: &str) -> Result<Part, String> {
         Part::ALL
             .into_iter()
             .find(|p| p.as_str() == name)
             .ok_or_else(|| {
                 let allowed: Vec<&str> = Part::ALL.iter().map(|p| p.as_str()).collect();
-                BadInput(format!("--parts '{name}': allowed {}", allowed.join(", ")))
+                format!("allowed {}", allowed.join(", "))
             })
     }
 }
@@ -202,13 +211,10 @@ pub fn main(args: Args) -> Result<ExitCode> {
         ipc::echo(run_id, wait, args.echo_core, args.echo_rt_priority)?;
         return Ok(ExitCode::SUCCESS);
     }
-    let selected: Vec<Part> = if args.parts.is_empty() {
+    let selected = if args.parts.is_empty() {
         Part::ALL.to_vec()
     } else {
-        args.parts
-            .iter()
-            .map(|p| Part::parse(p))
-            .collect::<Result<_, _>>()?
+        args.parts.clone()
     };
     let plan = plan(&args)?;
     let started = SystemTime::now();
@@ -391,10 +397,7 @@ mod tests {
         for p in Part::ALL {
             assert_eq!(Part::parse(p.as_str()).unwrap(), p);
         }
-        let e = Part::parse("warp").unwrap_err().0;
-        assert_eq!(
-            e,
-            "--parts 'warp': allowed host, ipc, step, lockstep, realtime"
-        );
+        let e = Part::parse("warp").unwrap_err();
+        assert_eq!(e, "allowed host, ipc, step, lockstep, realtime");
     }
 }
