@@ -16,6 +16,7 @@
 
 use std::path::Path;
 
+use hil_common::table::{Table1, TableError};
 use serde::Deserialize;
 
 use crate::line_pressure::LinePressureCalibration;
@@ -128,11 +129,9 @@ pub enum CalibrationError {
 }
 
 /// One-dimensional piecewise-linear table, clamped at both ends. Evaluation never allocates.
+/// A [`hil_common::table::Table1`] whose errors name the calibration file and keys.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Lookup1 {
-    x: Vec<f64>,
-    y: Vec<f64>,
-}
+pub struct Lookup1(Table1);
 
 impl Lookup1 {
     /// Builds a table after checking that `x` rises strictly and both have the same, non-zero,
@@ -144,60 +143,64 @@ impl Lookup1 {
         key_y: &str,
         y: &[f64],
     ) -> Result<Self, CalibrationError> {
-        if x.is_empty() {
-            return Err(CalibrationError::Count {
-                file: file.into(),
-                key: key_x.into(),
-                found: 0,
-                expected: 1,
-                why: "a table needs at least one breakpoint".into(),
-            });
-        }
-        if y.len() != x.len() {
-            return Err(CalibrationError::Count {
-                file: file.into(),
-                key: key_y.into(),
-                found: y.len(),
-                expected: x.len(),
-                why: format!("one value per breakpoint of `{key_x}`"),
-            });
-        }
-        check_finite(file, key_x, x)?;
-        check_finite(file, key_y, y)?;
-        check_increasing(file, key_x, x)?;
-        Ok(Self {
-            x: x.to_vec(),
-            y: y.to_vec(),
-        })
+        Table1::with_min_len(1, key_x, x.to_vec(), key_y, y.to_vec())
+            .map(Self)
+            .map_err(|e| match e {
+                TableError::TooShort { axis, len, min } => CalibrationError::Count {
+                    file: file.into(),
+                    key: axis,
+                    found: len,
+                    expected: min,
+                    why: "a table needs at least one breakpoint".into(),
+                },
+                TableError::Shape {
+                    what,
+                    found,
+                    expected,
+                } => CalibrationError::Count {
+                    file: file.into(),
+                    key: what,
+                    found,
+                    expected,
+                    why: format!("one value per breakpoint of `{key_x}`"),
+                },
+                TableError::NonFinite { what, index, value } => CalibrationError::OutOfRange {
+                    file: file.into(),
+                    key: format!("{what}[{index}]"),
+                    value,
+                    allowed: "a finite number".into(),
+                },
+                TableError::NotMonotone {
+                    axis,
+                    index,
+                    value,
+                    previous,
+                } => CalibrationError::NotMonotone {
+                    file: file.into(),
+                    key: axis,
+                    index,
+                    value,
+                    prev_index: index - 1,
+                    prev: previous,
+                },
+            })
     }
 
-    /// Linear interpolation, clamped to the end values outside the breakpoints.
+    /// Linear interpolation, clamped to the end values outside the breakpoints: the slope form
+    /// on the segment to the left of a breakpoint ([`Table1::eval_slope_left`]).
+    #[inline]
     pub fn eval(&self, x: f64) -> f64 {
-        let n = self.x.len();
-        if n == 1 || x <= self.x[0] {
-            return self.y[0];
-        }
-        if x >= self.x[n - 1] {
-            return self.y[n - 1];
-        }
-        // x lies strictly inside [x0, x_{n-1}], so some interval contains it.
-        let mut i = 1;
-        while i < n - 1 && self.x[i] < x {
-            i += 1;
-        }
-        let (x0, x1) = (self.x[i - 1], self.x[i]);
-        let (y0, y1) = (self.y[i - 1], self.y[i]);
-        y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+        self.0.eval_slope_left(x)
     }
 
     /// The breakpoints.
     pub fn xs(&self) -> &[f64] {
-        &self.x
+        self.0.x()
     }
 
     /// The values.
     pub fn ys(&self) -> &[f64] {
-        &self.y
+        self.0.y()
     }
 }
 

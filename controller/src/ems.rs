@@ -12,8 +12,7 @@ use shm_schema::PlantState;
 
 use crate::calibration::ControllerCalibration;
 use crate::hpcu::{EngineRequest, HpcuOutput};
-
-const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
+use hil_common::units::RAD_S_PER_RPM;
 
 /// Engine command of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,8 +36,8 @@ impl Ems {
     /// Builds the unit from a validated calibration.
     pub fn new(cal: &ControllerCalibration) -> Self {
         Self {
-            firing_rad_s: cal.ems.engine_firing_speed_rpm * RPM_TO_RAD_S,
-            max_rad_s: cal.ems.engine_max_speed_rpm * RPM_TO_RAD_S,
+            firing_rad_s: cal.ems.engine_firing_speed_rpm * RAD_S_PER_RPM,
+            max_rad_s: cal.ems.engine_max_speed_rpm * RAD_S_PER_RPM,
             starts: 0,
             was_running: false,
         }

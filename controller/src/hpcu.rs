@@ -32,9 +32,8 @@
 use shm_schema::{HpcuMode, ModeClutchState, PlantState, STEP_S};
 
 use crate::calibration::{Calibration, CalibrationError, Lookup1};
+use hil_common::units::{MPS_PER_KMH, PA_PER_BAR, RAD_S_PER_RPM, W_PER_KW};
 
-const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
-const KMH_TO_MPS: f64 = 1.0 / 3.6;
 /// Speed below which power limits are not turned into torque limits (T = P / w would blow up);
 /// a numerical guard, not a physical parameter.
 const SPEED_FLOOR_RAD_S: f64 = 1.0;
@@ -172,7 +171,7 @@ impl Hpcu {
         for (i, r) in c.vehicle.gear_ratios.iter().enumerate().take(16) {
             ratios[i] = *r;
         }
-        let speed_mps: Vec<f64> = c.pedal.speed_kmh.iter().map(|v| v * KMH_TO_MPS).collect();
+        let speed_mps: Vec<f64> = c.pedal.speed_kmh.iter().map(|v| v * MPS_PER_KMH).collect();
         let full_accel = Lookup1::new(
             f,
             "pedal.speed_kmh",
@@ -180,7 +179,12 @@ impl Hpcu {
             "pedal.full_accel_wheel_torque_nm",
             &c.pedal.full_accel_wheel_torque_nm,
         )?;
-        let ool_w: Vec<f64> = cal.ool.speed_rpm.iter().map(|n| n * RPM_TO_RAD_S).collect();
+        let ool_w: Vec<f64> = cal
+            .ool
+            .speed_rpm
+            .iter()
+            .map(|n| n * RAD_S_PER_RPM)
+            .collect();
         let ool = Lookup1::new(
             "engine_ool.toml",
             "speed_rpm",
@@ -195,35 +199,35 @@ impl Hpcu {
             gears: c.vehicle.gear_ratios.len().min(16),
             final_drive: c.vehicle.final_drive_ratio,
             tyre_radius_m: c.vehicle.tyre_radius_m,
-            standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
+            standstill_mps: c.vehicle.standstill_speed_kmh * MPS_PER_KMH,
             full_accel,
             full_brake_nm: c.pedal.full_brake_wheel_torque_nm,
             ool,
-            pwr_on_w: h.pwr_set_hev_kw * 1e3,
-            pwr_off_w: (h.pwr_set_hev_kw - h.pwr_hysteresis_kw) * 1e3,
-            v_on_mps: h.v_set_hev_kmh * KMH_TO_MPS,
-            v_off_mps: (h.v_set_hev_kmh - h.v_hysteresis_kmh) * KMH_TO_MPS,
+            pwr_on_w: h.pwr_set_hev_kw * W_PER_KW,
+            pwr_off_w: (h.pwr_set_hev_kw - h.pwr_hysteresis_kw) * W_PER_KW,
+            v_on_mps: h.v_set_hev_kmh * MPS_PER_KMH,
+            v_off_mps: (h.v_set_hev_kmh - h.v_hysteresis_kmh) * MPS_PER_KMH,
             dwell_steps: steps(h.min_mode_dwell_s),
-            w_on_rad_s: h.engine_on_min_input_speed_rpm * RPM_TO_RAD_S,
-            w_off_rad_s: h.engine_off_input_speed_rpm * RPM_TO_RAD_S,
+            w_on_rad_s: h.engine_on_min_input_speed_rpm * RAD_S_PER_RPM,
+            w_off_rad_s: h.engine_off_input_speed_rpm * RAD_S_PER_RPM,
             soc_min_ev: h.soc_min_ev,
             soc_hyst: h.soc_hysteresis,
             soc_target: h.soc_target,
             soc_max_charge: h.soc_max_charge,
-            charge_max_w: h.charge_power_max_kw * 1e3,
+            charge_max_w: h.charge_power_max_kw * W_PER_KW,
             assist_soc_min: h.assist_soc_min,
             batt_margin: h.battery_power_margin,
-            regen_full_mps: h.regen_full_speed_kmh * KMH_TO_MPS,
-            regen_zero_mps: h.regen_zero_speed_kmh * KMH_TO_MPS,
+            regen_full_mps: h.regen_full_speed_kmh * MPS_PER_KMH,
+            regen_zero_mps: h.regen_zero_speed_kmh * MPS_PER_KMH,
             torque_rate_nm_s: h.torque_rate_limit_nm_per_s,
             isg_max_nm: m.isg_max_torque_nm,
             isg_kp: m.isg_speed_kp_nm_per_rad_s,
             isg_ki: m.isg_speed_ki_nm_per_rad,
-            sync_tol_rad_s: m.sync_tolerance_rpm * RPM_TO_RAD_S,
+            sync_tol_rad_s: m.sync_tolerance_rpm * RAD_S_PER_RPM,
             sync_hold_steps: steps(m.sync_hold_s),
             crank_timeout_steps: steps(m.crank_timeout_s),
-            clutch_kiss_pa: m.mode_clutch_kiss_bar * 1e5,
-            clutch_ramp_pa_s: m.mode_clutch_ramp_bar_per_s * 1e5,
+            clutch_kiss_pa: m.mode_clutch_kiss_bar * PA_PER_BAR,
+            clutch_ramp_pa_s: m.mode_clutch_ramp_bar_per_s * PA_PER_BAR,
             clutch_full_pa: cal.line_pressure.p_max_pa(),
             clutch_capacity_nm_per_pa: m.mode_clutch_capacity_nm_per_bar * 1e-5,
             blend_in_steps: steps(m.blend_in_s).max(1),

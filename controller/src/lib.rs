@@ -171,7 +171,7 @@ mod tests {
     use super::*;
     use shm_schema::{HpcuMode, ModeClutchState, ShiftPhase};
 
-    const KMH: f64 = 1.0 / 3.6;
+    use hil_common::units::MPS_PER_KMH as KMH;
 
     fn ctrl(strategy: Strategy) -> Controller {
         Controller::new(Calibration::builtin().unwrap(), strategy)

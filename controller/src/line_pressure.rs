@@ -19,8 +19,8 @@
 
 use serde::Deserialize;
 
-/// Pascal per bar (unit conversion).
-const PA_PER_BAR: f64 = 1.0e5;
+use hil_common::table;
+use hil_common::units::PA_PER_BAR;
 
 /// The only format version this loader reads.
 pub const FORMAT_VERSION: u32 = 1;
@@ -423,19 +423,12 @@ fn check_increasing(file: &str, key: &str, v: &[f64]) -> Result<(), LinePressure
     Ok(())
 }
 
-/// Piecewise-linear interpolation of `ys` over strictly increasing `xs`, clamped outside.
+/// Piecewise-linear interpolation of `ys` over strictly increasing `xs`, clamped outside: the
+/// slope form on the segment to the right of a breakpoint ([`table::eval_slope`]). The axis and
+/// the tables are checked by [`LinePressureCalibration::validate`].
+#[inline]
 fn interpolate(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let n = xs.len();
-    if x <= xs[0] {
-        return ys[0];
-    }
-    if x >= xs[n - 1] {
-        return ys[n - 1];
-    }
-    // partition_point: first index with xs[i] > x; 1 <= i <= n-1 here.
-    let i = xs.partition_point(|&b| b <= x);
-    let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
-    y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+    table::eval_slope(xs, ys, x)
 }
 
 #[cfg(test)]

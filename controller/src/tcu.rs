@@ -42,9 +42,7 @@ use crate::hpcu::HpcuOutput;
 use crate::line_pressure::LinePressureCalibration;
 use crate::shift_schedule::ShiftSchedule;
 use crate::vfs::InverseVfs;
-
-const KMH_TO_MPS: f64 = 1.0 / 3.6;
-const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
+use hil_common::units::{M3_PER_CC, MPS_PER_KMH, PA_PER_BAR, RAD_S_PER_RPM};
 
 /// TCU outputs of one step (the command fields it owns).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,15 +114,15 @@ impl Tcu {
             gears: c.gear_count() as i32,
             p_init_pa: cal.line_pressure.p_init_pa(),
             p_max_pa: cal.line_pressure.p_max_pa(),
-            standstill_mps: c.vehicle.standstill_speed_kmh * KMH_TO_MPS,
+            standstill_mps: c.vehicle.standstill_speed_kmh * MPS_PER_KMH,
             pmax_hold_steps: steps(c.tcu.pmax_hold_s),
             min_shift_steps: steps(c.tcu.min_shift_interval_s),
             lead_s: c.tcu.lcsv.pressure_lag_s,
-            oncoming_ramp_pa_s: c.tcu.oncoming_ramp_bar_per_s * 1e5,
+            oncoming_ramp_pa_s: c.tcu.oncoming_ramp_bar_per_s * PA_PER_BAR,
             reserve: c.tcu.torque_reserve_factor,
-            eop_d_m3_per_rev: eop.displacement_cc_per_rev * 1.0e-6,
-            eop_min_rad_s: eop.min_speed_rpm * RPM_TO_RAD_S,
-            eop_max_rad_s: eop.max_speed_rpm * RPM_TO_RAD_S,
+            eop_d_m3_per_rev: eop.displacement_cc_per_rev * M3_PER_CC,
+            eop_min_rad_s: eop.min_speed_rpm * RAD_S_PER_RPM,
+            eop_max_rad_s: eop.max_speed_rpm * RAD_S_PER_RPM,
             eop_on_ratio: eop.on_flow_ratio,
             eop_off_ratio: eop.off_flow_ratio,
             eop_margin: eop.flow_margin,
@@ -177,7 +175,7 @@ impl Tcu {
             .shift_start
             .map_or(u64::MAX, |k| step.saturating_sub(k));
         if !shifting && since_shift >= self.min_shift_steps {
-            let want = self.schedule.desired(self.gear_cmd, v / KMH_TO_MPS, accel);
+            let want = self.schedule.desired(self.gear_cmd, v / MPS_PER_KMH, accel);
             if want != self.gear_cmd && (1..=self.gears).contains(&want) {
                 if want > self.gear_cmd {
                     self.upshifts += 1;

@@ -10,6 +10,7 @@
 //! zero current.
 
 use crate::calibration::{CalibrationError, LcsvCal, Lookup1};
+use hil_common::units::{A_PER_MA, PA_PER_BAR, PA_PER_KPA};
 
 /// Precomputed inverse characteristic. Evaluation never allocates.
 #[derive(Debug, Clone)]
@@ -27,8 +28,16 @@ pub struct InverseVfs {
 impl InverseVfs {
     /// Builds the inverse from the calibration tables (validated at load).
     pub fn new(cal: &LcsvCal, file: &str) -> Result<Self, CalibrationError> {
-        let line_pa: Vec<f64> = cal.regulator_line_bar.iter().map(|b| b * 1.0e5).collect();
-        let sig_pa: Vec<f64> = cal.regulator_signal_kpa.iter().map(|k| k * 1.0e3).collect();
+        let line_pa: Vec<f64> = cal
+            .regulator_line_bar
+            .iter()
+            .map(|b| b * PA_PER_BAR)
+            .collect();
+        let sig_pa: Vec<f64> = cal
+            .regulator_signal_kpa
+            .iter()
+            .map(|k| k * PA_PER_KPA)
+            .collect();
         let line_to_signal = Lookup1::new(
             file,
             "tcu.lcsv.regulator_line_bar",
@@ -37,12 +46,17 @@ impl InverseVfs {
             &sig_pa,
         )?;
         // The VFS table falls with current; reverse it so the signal axis rises.
-        let vfs_sig_pa: Vec<f64> = cal.vfs_signal_kpa.iter().rev().map(|k| k * 1.0e3).collect();
+        let vfs_sig_pa: Vec<f64> = cal
+            .vfs_signal_kpa
+            .iter()
+            .rev()
+            .map(|k| k * PA_PER_KPA)
+            .collect();
         let vfs_i_a: Vec<f64> = cal
             .vfs_current_ma
             .iter()
             .rev()
-            .map(|m| m * 1.0e-3)
+            .map(|m| m * A_PER_MA)
             .collect();
         let signal_to_current = Lookup1::new(
             file,

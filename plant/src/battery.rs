@@ -10,10 +10,10 @@
 use serde::Deserialize;
 
 use crate::config::{Check, ConfigError};
-use crate::table::Table1;
+use hil_common::table::Table1;
 
-/// Seconds per hour (Ah to As).
-const S_PER_H: f64 = 3600.0;
+// Seconds per hour (Ah to As).
+use hil_common::units::S_PER_H;
 
 /// Battery parameters (`[battery]` in plant.toml).
 #[derive(Debug, Clone, PartialEq, Deserialize)]

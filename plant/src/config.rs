@@ -19,9 +19,9 @@ use crate::engine::EngineParams;
 use crate::isg::IsgParams;
 use crate::mode_clutch::ModeClutchParams;
 use crate::motor::MotorParams;
-use crate::table::{Table1, Table2, TableError};
 use crate::transmission::dynamics::TransmissionParams;
 use crate::vehicle::VehicleParams;
+use hil_common::table::{Table1, Table2, TableError};
 
 const PLANT_TOML: &str = include_str!("../config/plant.toml");
 const ENGINE_BSFC_CSV: &str = include_str!("../data/engine_saturn19_bsfc_gpkwh.csv");

@@ -13,8 +13,8 @@ const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
 /// Name that selects the built-in FTP-72 cycle in [`Cycle::resolve`].
 pub const FTP72_NAME: &str = "ftp72";
 
-/// km/h per m/s.
-const KMH_PER_MPS: f64 = 3.6;
+use hil_common::table;
+use hil_common::units::KMH_PER_MPS;
 
 /// Why a cycle file cannot be used. Every variant names the file, and where it applies the row
 /// (1-based line number in the file) and the column.
@@ -275,55 +275,28 @@ impl Cycle {
 
     #[inline]
     fn locate(&self, t: f64) -> (usize, f64) {
-        let ts = &self.time_s;
-        let n = ts.len();
-        if t <= ts[0] || t.is_nan() {
-            return (0, 0.0);
-        }
-        if t >= ts[n - 1] {
-            return (n - 2, 1.0);
-        }
-        let j = ts.partition_point(|&v| v <= t) - 1;
-        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+        table::locate(&self.time_s, t)
     }
 
     /// Target speed at time t, m/s.
     #[inline]
     pub fn speed_at_mps(&self, t_s: f64) -> f64 {
         let (j, f) = self.locate(t_s);
-        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+        table::fraction(&self.speed_mps, j, f)
     }
 
     /// Segment and fraction for time t, searching from `hint` (the segment of the previous
     /// call), so that a forward-running caller pays O(1) per call.
     #[inline]
     fn locate_from(&self, hint: &mut usize, t: f64) -> (usize, f64) {
-        let ts = &self.time_s;
-        let n = ts.len();
-        if t <= ts[0] || t.is_nan() {
-            *hint = 0;
-            return (0, 0.0);
-        }
-        if t >= ts[n - 1] {
-            *hint = n - 2;
-            return (n - 2, 1.0);
-        }
-        let mut j = (*hint).min(n - 2);
-        while ts[j + 1] <= t {
-            j += 1;
-        }
-        while ts[j] > t {
-            j -= 1;
-        }
-        *hint = j;
-        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+        table::locate_from(&self.time_s, hint, t)
     }
 
     /// Target speed at time t, m/s, with a search hint (see [`Cycle::speed_at_mps`]).
     #[inline]
     pub fn speed_at_mps_from(&self, hint: &mut usize, t_s: f64) -> f64 {
         let (j, f) = self.locate_from(hint, t_s);
-        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+        table::fraction(&self.speed_mps, j, f)
     }
 
     /// Road grade at time t, rise over run (0.01 = 1 %).
@@ -333,7 +306,7 @@ impl Cycle {
             return 0.0;
         }
         let (j, f) = self.locate(t_s);
-        self.grade[j] + f * (self.grade[j + 1] - self.grade[j])
+        table::fraction(&self.grade, j, f)
     }
 
     /// Distance of the target trace, m (trapezoidal over the rows).

@@ -14,12 +14,10 @@
 use serde::Deserialize;
 
 use crate::config::{Check, ConfigError, Curve, Grid};
-use crate::motor::RAD_S_PER_RPM;
-use crate::table::{Table1, Table2};
+use hil_common::table::{Table1, Table2};
 use shm_schema::EngineState;
 
-/// J per kWh over 1000 (g/kWh x W -> g/s divides by this).
-const W_S_PER_KWH: f64 = 3.6e6;
+use hil_common::units::{J_PER_KWH, RAD_S_PER_RPM};
 
 /// Engine parameters (`[engine]` in plant.toml).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -195,7 +193,7 @@ impl Engine {
         let mut rate = vec![0.0; rows.len() * nc];
         for (i, &t) in torques.iter().enumerate() {
             for (j, &w) in speeds.iter().enumerate() {
-                rate[(i + 1) * nc + j] = bsfc.values[i * nc + j] * t * w / W_S_PER_KWH;
+                rate[(i + 1) * nc + j] = bsfc.values[i * nc + j] * t * w / J_PER_KWH;
             }
         }
         if torques.len() >= 2 {

@@ -19,7 +19,6 @@ pub mod motor;
 pub mod output;
 pub mod plant;
 pub mod runner;
-pub mod table;
 pub mod totals;
 pub mod trace;
 pub mod transmission;

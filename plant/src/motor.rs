@@ -11,10 +11,9 @@
 use serde::Deserialize;
 
 use crate::config::{Check, ConfigError, Curve, Grid};
-use crate::table::{Table1, Table2};
+use hil_common::table::{Table1, Table2};
 
-/// rad/s per rpm.
-pub const RAD_S_PER_RPM: f64 = std::f64::consts::PI / 30.0;
+use hil_common::units::RAD_S_PER_RPM;
 
 /// Motor parameters (`[motor]` in plant.toml).
 #[derive(Debug, Clone, PartialEq, Deserialize)]

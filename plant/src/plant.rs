@@ -29,7 +29,7 @@ use crate::engine::{Engine, EngineStateVars};
 use crate::hydraulics::{Hydraulics, HydraulicsInput, HydraulicsOutput};
 use crate::isg::Isg;
 use crate::mode_clutch::PressureFollower;
-use crate::motor::{Motor, RAD_S_PER_RPM};
+use crate::motor::Motor;
 use crate::totals::{SlipEvent, Totals};
 use crate::trace::TraceRow;
 use crate::transmission::dynamics::{ElementData, Transmission};
@@ -37,12 +37,7 @@ use crate::transmission::shift::{self, ShiftState};
 use crate::transmission::GearTrain;
 use crate::vehicle::VehicleParams;
 
-/// Pa per bar.
-const PA_PER_BAR: f64 = 1.0e5;
-/// km/h per m/s.
-const KMH_PER_MPS: f64 = 3.6;
-/// m per km.
-const M_PER_KM: f64 = 1000.0;
+use hil_common::units::{KMH_PER_MPS, M_PER_KM, PA_PER_BAR, RAD_S_PER_RPM};
 
 /// Why a plant cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

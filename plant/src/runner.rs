@@ -17,6 +17,8 @@
 //! configuration, so that each parameter has one home. A net discharge (dE > 0) adds the fuel
 //! that would have put that energy back; a net charge subtracts.
 
+use hil_common::table;
+use hil_common::units::S_PER_H;
 use serde::{Deserialize, Serialize};
 use shm_schema::{ControlCommand, Header, PlantState, SCHEMA_VERSION, STEP_S};
 use xxhash_rust::xxh3::Xxh3;
@@ -143,20 +145,10 @@ impl SocCorrection {
             (soc_a, soc_b, -1.0)
         };
         let v = |s: f64| -> f64 {
-            let (x, y) = (&self.ocv_soc, &self.ocv_v);
-            if x.is_empty() {
+            if self.ocv_soc.is_empty() {
                 return 0.0;
             }
-            if s <= x[0] {
-                return y[0];
-            }
-            for i in 1..x.len() {
-                if s <= x[i] {
-                    let f = (s - x[i - 1]) / (x[i] - x[i - 1]);
-                    return y[i - 1] + f * (y[i] - y[i - 1]);
-                }
-            }
-            y[y.len() - 1]
+            table::eval_left_closed(&self.ocv_soc, &self.ocv_v, s)
         };
         let mut pts = vec![lo];
         pts.extend(self.ocv_soc.iter().copied().filter(|&s| s > lo && s < hi));
@@ -684,7 +676,7 @@ impl SocCorrection {
             chain,
             fuel_lhv_j_per_g: e.fuel_lhv_j_per_g,
             fuel_density_g_per_l: e.fuel_density_g_per_l,
-            capacity_as: b.capacity_ah * 3_600.0,
+            capacity_as: b.capacity_ah * S_PER_H,
             ocv_soc: b.soc_breakpoints.clone(),
             ocv_v: b.ocv_v.clone(),
         }

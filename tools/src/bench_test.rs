@@ -20,6 +20,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use controller::vfs::InverseVfs;
 use controller::Calibration;
+use hil_common::units::{rad_s_from_rpm_tau, rpm_from_rad_s_tau, KMH_PER_MPS, PA_PER_BAR};
 use plant::config::PlantConfig;
 use plant::cycle::Cycle;
 use plant::transmission::GearTrain;
@@ -242,10 +243,10 @@ pub fn run_bench(
     pc.plant.vehicle.rolling_resistance_coefficient = 0.0;
     pc.plant.vehicle.drag_coefficient = 0.0;
     pc.plant.transmission.initial_gear = gear;
-    let w_in = bench.dyno.input_speed_rpm * std::f64::consts::TAU / 60.0;
+    let w_in = rad_s_from_rpm_tau(bench.dyno.input_speed_rpm);
     let v_mps = w_in / ratio * pc.plant.vehicle.tyre_radius_m / pc.plant.vehicle.final_drive_ratio;
     let total_s = bench.dyno.settle_s + bench.profile_s();
-    let kmh = v_mps * 3.6;
+    let kmh = v_mps * KMH_PER_MPS;
     let csv = format!("time_s,speed_kmh\n0,{kmh}\n{total_s},{kmh}\n");
     let cycle = Cycle::from_csv_str(&csv, "bench profile").context("bench cycle")?;
     let mut plant = Plant::new(&pc, cycle).context("building the bench plant")?;
@@ -256,7 +257,7 @@ pub fn run_bench(
     let vfs = InverseVfs::new(&tcu.lcsv, "controller.toml").context("inverse VFS")?;
     let p_max = lp.p_max_pa();
     let slots = lp.engaged_slots(gear).to_vec();
-    let eop_speed = 2500.0 * std::f64::consts::TAU / 60.0;
+    let eop_speed = rad_s_from_rpm_tau(2500.0);
 
     let steps = (total_s / STEP_S).round() as u64;
     let settle_steps = (bench.dyno.settle_s / STEP_S).round() as u64;
@@ -309,9 +310,9 @@ pub fn run_bench(
         };
         plant.step(&cmd);
         let after = plant.sensors();
-        let in_rpm = after.input_speed_rad_s * 60.0 / std::f64::consts::TAU;
-        let out_rpm = ratio * after.output_speed_rad_s * 60.0 / std::f64::consts::TAU;
-        let p_bar = after.line_pressure_pa / 1e5;
+        let in_rpm = rpm_from_rad_s_tau(after.input_speed_rad_s);
+        let out_rpm = rpm_from_rad_s_tau(ratio * after.output_speed_rad_s);
+        let p_bar = after.line_pressure_pa / PA_PER_BAR;
         if k >= settle_steps {
             sum_p += p_bar;
             n_p += 1;

@@ -12,6 +12,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
+use hil_common::units::J_PER_KJ;
 use plant::runner::{RunSummary, RunnerInputs};
 use serde::Serialize;
 use shm_schema::Strategy;
@@ -427,15 +428,15 @@ pub fn table(c: &Comparison) -> String {
     let _ = writeln!(
         s,
         "| MOP energy, kJ | {:.1} | {:.1} | {:.1} % | |",
-        e.mop_j / 1e3,
-        o.mop_j / 1e3,
+        e.mop_j / J_PER_KJ,
+        o.mop_j / J_PER_KJ,
         c.mop_saving_pct
     );
     let _ = writeln!(
         s,
         "| EOP energy, kJ | {:.1} | {:.1} | {:.1} % | |",
-        e.eop_j / 1e3,
-        o.eop_j / 1e3,
+        e.eop_j / J_PER_KJ,
+        o.eop_j / J_PER_KJ,
         pct_saving(e.eop_j, o.eop_j)
     );
     let _ = writeln!(

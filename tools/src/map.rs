@@ -24,9 +24,10 @@ use anyhow::Context;
 use controller::line_pressure::{
     ExistingLaw, GearMap, LinePressureCalibration, LinePressureError, FORMAT_VERSION,
 };
+use hil_common::units::PA_PER_BAR;
 use plant::transmission::gear_train::{DEFAULT_GEAR_TRAIN_ORIGIN, DEFAULT_GEAR_TRAIN_TOML};
 use plant::transmission::{
-    GearSolution, GearTrain, GearTrainConfig, GearTrainError, RegulatorLimits, PA_PER_BAR,
+    GearSolution, GearTrain, GearTrainConfig, GearTrainError, RegulatorLimits,
 };
 use plotters::prelude::*;
 use serde::Serialize;

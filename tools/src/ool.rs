@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
+use hil_common::table;
 
 use crate::BadInput;
 
@@ -190,16 +191,10 @@ pub fn parse_max_torque(text: &str, file: &str) -> Result<(Vec<f64>, Vec<f64>)> 
     Ok((n, t))
 }
 
+/// The full-load curve at `v`: slope form on the segment to the left of a breakpoint, the last
+/// breakpoint included ([`table::eval_slope_left_closed`]).
 fn interp(x: &[f64], y: &[f64], v: f64) -> f64 {
-    if v <= x[0] {
-        return y[0];
-    }
-    for i in 1..x.len() {
-        if v <= x[i] {
-            return y[i - 1] + (y[i] - y[i - 1]) * (v - x[i - 1]) / (x[i] - x[i - 1]);
-        }
-    }
-    y[y.len() - 1]
+    table::eval_slope_left_closed(x, y, v)
 }
 
 /// The line at every speed column of the map.

@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use controller::{Calibration, Controller};
+use hil_common::units::J_PER_KJ;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plant::output::{self, LatencyHistogram, TraceWriter};
 use plant::runner::{RunInfo, RunSummary, RunnerInputs, RunnerSetup};
@@ -625,7 +626,7 @@ pub fn print_human(s: &RunSummary, out: &Path) {
         let parts: Vec<String> = s
             .energy_j
             .iter()
-            .map(|(k, v)| format!("{k} {:.1} kJ", v / 1e3))
+            .map(|(k, v)| format!("{k} {:.1} kJ", v / J_PER_KJ))
             .collect();
         println!("  energy: {}", parts.join(", "));
     }

@@ -26,6 +26,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use hil_common::units::KMH_PER_MPS;
 use plant::cycle::Cycle;
 use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
@@ -33,9 +34,6 @@ use shm_transport::signal::install_termination_handler;
 
 use crate::run;
 use crate::BadInput;
-
-/// km/h per m/s (unit conversion of the cycle's speed column).
-const KMH_PER_MPS: f64 = 3.6;
 
 /// Options of `hil soak`.
 #[derive(clap::Args, Debug, Clone)]

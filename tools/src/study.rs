@@ -21,10 +21,11 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use controller::{Calibration, Controller};
+use hil_common::units::{J_PER_KJ, PA_PER_BAR};
 use plant::config::PlantConfig;
 use plant::cycle::Cycle;
 use plant::runner::{PlantRunner, RunInfo, RunSummary, RunnerConfig, SocCorrection};
-use plant::transmission::{GearTrain, RegulatorLimits, PA_PER_BAR};
+use plant::transmission::{GearTrain, RegulatorLimits};
 use plant::Plant;
 use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
@@ -203,7 +204,7 @@ pub fn study(param: &str, values: &[f64], cycle: &Cycle) -> Result<Vec<StudyRow>
         let (cfg, cal) = setup(param, value)?;
         let e = run_with(&cfg, &cal, cycle, Strategy::Existing)?;
         let o = run_with(&cfg, &cal, cycle, Strategy::Optimal)?;
-        let kj = |s: &RunSummary, k: &str| s.energy_j.get(k).copied().unwrap_or(0.0) / 1e3;
+        let kj = |s: &RunSummary, k: &str| s.energy_j.get(k).copied().unwrap_or(0.0) / J_PER_KJ;
         rows.push(StudyRow {
             value,
             existing_fuel_g: e.fuel_g,

@@ -34,10 +34,10 @@
 //! quadratic in sqrt(P), see [`FlowDemand::pressure_for_flow_pa`].
 
 use super::params::HydraulicsParams;
-use super::units::{celsius_to_kelvin, PA_PER_BAR};
+use hil_common::units::{celsius_to_kelvin, PA_PER_BAR};
 
 /// Cubic metres per second in one litre per minute.
-pub const M3_S_PER_L_MIN: f64 = 1.0e-3 / 60.0;
+pub use hil_common::units::M3_S_PER_L_MIN;
 
 /// The constant added to the viscosity (cSt) inside Walther's double logarithm, ASTM D341.
 const WALTHER_OFFSET_CST: f64 = 0.7;

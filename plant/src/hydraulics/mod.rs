@@ -31,7 +31,6 @@ pub mod params;
 pub mod pumps;
 pub mod regulator;
 pub mod solenoid;
-pub mod units;
 
 pub use flow::{FlowDemand, Viscosity};
 pub use params::{

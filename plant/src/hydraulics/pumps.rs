@@ -35,7 +35,7 @@
 //! efficiencies \[A\]); paper section 2.2, eq. 2.
 
 use super::params::{EopParams, MopParams};
-use super::units::{M3_PER_CC, RAD_S_PER_RPM};
+use hil_common::units::{M3_PER_CC, RAD_S_PER_RPM};
 
 /// Mechanical oil pump in SI.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -40,7 +40,7 @@
 
 use super::params::HydraulicsParams;
 use super::solenoid::Lcsv;
-use super::units::PA_PER_BAR;
+use hil_common::units::PA_PER_BAR;
 
 /// Regulator valve constants in SI.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -15,7 +15,7 @@
 //! range). The hysteresis of the solenoid is modelled at line level, in the regulator.
 
 use super::params::LcsvParams;
-use super::units::PA_PER_KPA;
+use hil_common::units::PA_PER_KPA;
 
 /// LCSV characteristic in SI.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -15,10 +15,7 @@ use serde::Deserialize;
 
 use super::GearTrainError;
 
-/// Bar to pascal (unit conversion, not a parameter).
-pub const PA_PER_BAR: f64 = 1.0e5;
-const M_PER_MM: f64 = 1.0e-3;
-const M2_PER_CM2: f64 = 1.0e-4;
+use hil_common::units::{M2_PER_CM2, M_PER_MM, PA_PER_BAR};
 
 /// What an element ties together.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]

@@ -16,7 +16,7 @@ pub mod lever;
 pub mod planetary;
 pub mod shift;
 
-pub use friction::{ElementKind, FrictionElement, FrictionGeometry, RegulatorLimits, PA_PER_BAR};
+pub use friction::{ElementKind, FrictionElement, FrictionGeometry, RegulatorLimits};
 pub use gear_train::{
     ElementConfig, GearConfig, GearSolution, GearTrain, GearTrainConfig, MapGridConfig,
     ModeClutchConfig, OneWayClutch, OneWayClutchConfig, PlanetaryConfig,
