@@ -21,6 +21,7 @@ use crate::mode_clutch::ModeClutchParams;
 use crate::motor::MotorParams;
 use crate::transmission::dynamics::TransmissionParams;
 use crate::vehicle::VehicleParams;
+use hil_common::csv::{CsvError, CsvText};
 use hil_common::table::{Table1, Table2, TableError};
 
 const PLANT_TOML: &str = include_str!("../config/plant.toml");
@@ -283,14 +284,26 @@ pub struct Curve {
     pub y: Vec<f64>,
 }
 
-fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
+/// The CSV text of a map or curve file: `#` comments and blank lines skipped, rows numbered by
+/// line.
+fn data_lines(text: &str, file: &str) -> Result<CsvText, ConfigError> {
+    CsvText::parse(text, file).map_err(|e| match e {
+        CsvError::NoHeader { file } => ConfigError::Data {
+            file,
+            row: 0,
+            message: "no header row".into(),
+        },
+        CsvError::Syntax { file, row, message } => ConfigError::Data { file, row, message },
+        e => ConfigError::Data {
+            file: file.to_string(),
+            row: 0,
+            message: e.to_string(),
+        },
+    })
 }
 
-fn parse_num(file: &str, row: usize, column: &str, s: &str) -> Result<f64, ConfigError> {
+fn parse_num(file: &str, row: usize, column: &str, s: impl AsRef<str>) -> Result<f64, ConfigError> {
+    let s = s.as_ref();
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
         _ => Err(ConfigError::Data {
@@ -305,13 +318,9 @@ impl Grid {
     /// Parses a grid file: `#` comment lines, a header `rowname\colname,c1,c2,...`, then rows
     /// `r,v1,v2,...`. Axes must rise strictly.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let mut lines = data_lines(text);
-        let (hrow, header) = lines.next().ok_or_else(|| ConfigError::Data {
-            file: file.to_string(),
-            row: 0,
-            message: "no header row".into(),
-        })?;
-        let cells: Vec<&str> = header.split(',').map(str::trim).collect();
+        let csv = data_lines(text, file)?;
+        let hrow = csv.header().line();
+        let cells = csv.header().fields();
         let (row_name, col_name) = match cells[0].split_once('\\') {
             Some((a, b)) => (a.to_string(), b.to_string()),
             None => (cells[0].to_string(), String::new()),
@@ -323,8 +332,8 @@ impl Grid {
         let mut rows = Vec::new();
         let mut values = Vec::new();
         let mut line_nos = Vec::new();
-        for (row, line) in lines {
-            let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        for r in csv.rows() {
+            let (row, f) = (r.line(), r.fields());
             if f.len() != cells.len() {
                 return Err(ConfigError::Data {
                     file: file.to_string(),
@@ -332,7 +341,7 @@ impl Grid {
                     message: format!("{} fields, the header has {}", f.len(), cells.len()),
                 });
             }
-            rows.push(parse_num(file, row, &row_name, f[0])?);
+            rows.push(parse_num(file, row, &row_name, &f[0])?);
             for (j, v) in f[1..].iter().enumerate() {
                 values.push(parse_num(
                     file,
@@ -394,13 +403,8 @@ impl Grid {
 impl Curve {
     /// Parses a two-column file with a header; x must rise strictly.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let mut lines = data_lines(text);
-        let (_, header) = lines.next().ok_or_else(|| ConfigError::Data {
-            file: file.to_string(),
-            row: 0,
-            message: "no header row".into(),
-        })?;
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let csv = data_lines(text, file)?;
+        let names = csv.header().fields();
         if names.len() != 2 {
             return Err(ConfigError::Data {
                 file: file.to_string(),
@@ -410,8 +414,8 @@ impl Curve {
         }
         let mut x: Vec<f64> = Vec::new();
         let mut y = Vec::new();
-        for (row, line) in lines {
-            let f: Vec<&str> = line.split(',').collect();
+        for r in csv.rows() {
+            let (row, f) = (r.line(), r.fields());
             if f.len() != 2 {
                 return Err(ConfigError::Data {
                     file: file.to_string(),
@@ -419,7 +423,7 @@ impl Curve {
                     message: format!("{} fields; a curve row has 2", f.len()),
                 });
             }
-            let xv = parse_num(file, row, names[0], f[0])?;
+            let xv = parse_num(file, row, &names[0], &f[0])?;
             if let Some(&prev) = x.last() {
                 if xv <= prev {
                     return Err(ConfigError::Data {
@@ -433,7 +437,7 @@ impl Curve {
                 }
             }
             x.push(xv);
-            y.push(parse_num(file, row, names[1], f[1])?);
+            y.push(parse_num(file, row, &names[1], &f[1])?);
         }
         let c = Curve {
             file: file.to_string(),

@@ -13,6 +13,7 @@ const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
 /// Name that selects the built-in FTP-72 cycle in [`Cycle::resolve`].
 pub const FTP72_NAME: &str = "ftp72";
 
+use hil_common::csv::{CsvError, CsvText};
 use hil_common::table;
 use hil_common::units::KMH_PER_MPS;
 
@@ -88,6 +89,9 @@ pub enum CycleError {
         /// What is allowed.
         allowed: String,
     },
+    /// The CSV reader refused the text.
+    #[error(transparent)]
+    Csv(hil_common::csv::CsvError),
     /// Fewer than two data rows.
     #[error("{file}: {rows} data rows; a cycle needs at least 2")]
     TooShort {
@@ -119,12 +123,12 @@ impl Cycle {
 
     /// Reads a cycle CSV file.
     pub fn from_csv_path(path: &Path) -> Result<Self, CycleError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| CycleError::Io {
-            file: file.clone(),
-            message: e.to_string(),
+        let csv = CsvText::read(path).map_err(|e| match e {
+            CsvError::Io { file, message } => CycleError::Io { file, message },
+            CsvError::NoHeader { file } => CycleError::TooShort { file, rows: 0 },
+            e => CycleError::Csv(e),
         })?;
-        Self::from_csv_str(&text, &file)
+        Self::from_csv(&csv)
     }
 
     /// `"ftp72"` names the built-in cycle; anything else is a path to a CSV file.
@@ -139,21 +143,22 @@ impl Cycle {
     /// Parses cycle CSV text; `file` names the source in errors. Lines starting with `#` and
     /// blank lines are skipped.
     pub fn from_csv_str(text: &str, file: &str) -> Result<Self, CycleError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim()))
-            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (_, header) = lines.next().ok_or_else(|| CycleError::TooShort {
-            file: file.to_string(),
-            rows: 0,
+        let csv = CsvText::parse(text, file).map_err(|e| match e {
+            CsvError::NoHeader { file } => CycleError::TooShort { file, rows: 0 },
+            e => CycleError::Csv(e),
         })?;
-        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-        let find = |name: &str| cols.iter().position(|c| *c == name);
+        Self::from_csv(&csv)
+    }
+
+    /// The cycle in a parsed CSV text: columns `time_s`, `speed_kmh` and optionally `grade_pct`.
+    fn from_csv(csv: &CsvText) -> Result<Self, CycleError> {
+        let file = csv.file();
+        let header = csv.header();
+        let find = |name: &str| header.fields().iter().position(|c| c == name);
         let missing = |name: &str| CycleError::MissingColumn {
             file: file.to_string(),
             column: name.to_string(),
-            found: header.to_string(),
+            found: header.joined(),
         };
         let it = find("time_s").ok_or_else(|| missing("time_s"))?;
         let iv = find("speed_kmh").ok_or_else(|| missing("speed_kmh"))?;
@@ -162,25 +167,31 @@ impl Cycle {
         let mut time_s = Vec::new();
         let mut speed_mps = Vec::new();
         let mut grade = Vec::new();
-        for (row, line) in lines {
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            if fields.len() < cols.len() {
+        for r in csv.rows() {
+            let row = r.line();
+            if r.len() < header.len() {
                 return Err(CycleError::ShortRow {
                     file: file.to_string(),
                     row,
-                    found: fields.len(),
-                    expected: cols.len(),
+                    found: r.len(),
+                    expected: header.len(),
                 });
             }
             let num = |idx: usize| -> Result<f64, CycleError> {
-                fields[idx]
-                    .parse::<f64>()
-                    .map_err(|_| CycleError::NotANumber {
-                        file: file.to_string(),
+                csv.number(r, idx).map_err(|e| match e {
+                    CsvError::NotANumber {
+                        file,
                         row,
-                        column: cols[idx].to_string(),
-                        value: fields[idx].to_string(),
-                    })
+                        column,
+                        value,
+                    } => CycleError::NotANumber {
+                        file,
+                        row,
+                        column,
+                        value,
+                    },
+                    e => CycleError::Csv(e),
+                })
             };
             let t = num(it)?;
             let v = num(iv)?;

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
+use hil_common::csv::CsvText;
 use hil_common::table;
 
 use crate::BadInput;
@@ -74,6 +75,11 @@ fn bad(msg: String) -> anyhow::Error {
     anyhow::Error::new(BadInput(msg))
 }
 
+/// The CSV text of a map file (`#` comments and blank lines skipped, rows numbered by line).
+fn read_csv(text: &str, file: &str) -> Result<CsvText> {
+    CsvText::parse(text, file).map_err(|e| bad(e.to_string()))
+}
+
 fn parse_num(file: &str, line: usize, col: usize, s: &str) -> Result<f64> {
     let v: f64 = s.trim().parse().map_err(|_| {
         bad(format!(
@@ -105,48 +111,42 @@ fn check_rising(file: &str, what: &str, v: &[f64]) -> Result<()> {
 /// Parses the BSFC CSV: `#` comment lines, a header `torque_Nm\speed_rpm,<speeds>`, then one
 /// row per torque.
 pub fn parse_bsfc(text: &str, file: &str) -> Result<BsfcMap> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim_start().starts_with('#') && !l.trim().is_empty());
-    let (hl, header) = lines
-        .next()
-        .ok_or_else(|| bad(format!("{file}: no header row")))?;
-    let speed_rpm = header
-        .split(',')
+    let csv = read_csv(text, file)?;
+    let hl = csv.header().line();
+    let speed_rpm = csv
+        .header()
+        .fields()
+        .iter()
         .enumerate()
         .skip(1)
-        .map(|(c, s)| parse_num(file, hl + 1, c + 1, s))
+        .map(|(c, s)| parse_num(file, hl, c + 1, s))
         .collect::<Result<Vec<_>>>()?;
     if speed_rpm.is_empty() {
         return Err(bad(format!(
-            "{file}: line {}: header has no speed columns",
-            hl + 1
+            "{file}: line {hl}: header has no speed columns"
         )));
     }
     check_rising(file, "the speed columns", &speed_rpm)?;
     let mut torque_nm = Vec::new();
     let mut bsfc = Vec::new();
-    for (ln, l) in lines {
-        let cells: Vec<&str> = l.split(',').collect();
+    for r in csv.rows() {
+        let (ln, cells) = (r.line(), r.fields());
         if cells.len() != speed_rpm.len() + 1 {
             return Err(bad(format!(
-                "{file}: line {}: {} cells; allowed: {} (torque + one per speed column)",
-                ln + 1,
+                "{file}: line {ln}: {} cells; allowed: {} (torque + one per speed column)",
                 cells.len(),
                 speed_rpm.len() + 1
             )));
         }
-        torque_nm.push(parse_num(file, ln + 1, 1, cells[0])?);
+        torque_nm.push(parse_num(file, ln, 1, &cells[0])?);
         let row = cells[1..]
             .iter()
             .enumerate()
-            .map(|(c, s)| parse_num(file, ln + 1, c + 2, s))
+            .map(|(c, s)| parse_num(file, ln, c + 2, s))
             .collect::<Result<Vec<_>>>()?;
         if let Some(v) = row.iter().find(|v| **v <= 0.0) {
             return Err(bad(format!(
-                "{file}: line {}: BSFC {v} g/kWh; allowed: above 0",
-                ln + 1
+                "{file}: line {ln}: BSFC {v} g/kWh; allowed: above 0"
             )));
         }
         bsfc.push(row);
@@ -169,20 +169,16 @@ pub fn parse_bsfc(text: &str, file: &str) -> Result<BsfcMap> {
 pub fn parse_max_torque(text: &str, file: &str) -> Result<(Vec<f64>, Vec<f64>)> {
     let mut n = Vec::new();
     let mut t = Vec::new();
-    for (ln, l) in text.lines().enumerate().skip(1) {
-        if l.trim().is_empty() || l.trim_start().starts_with('#') {
-            continue;
-        }
-        let cells: Vec<&str> = l.split(',').collect();
+    for r in read_csv(text, file)?.rows() {
+        let (ln, cells) = (r.line(), r.fields());
         if cells.len() != 2 {
             return Err(bad(format!(
-                "{file}: line {}: {} cells; allowed: 2",
-                ln + 1,
+                "{file}: line {ln}: {} cells; allowed: 2",
                 cells.len()
             )));
         }
-        n.push(parse_num(file, ln + 1, 1, cells[0])?);
-        t.push(parse_num(file, ln + 1, 2, cells[1])?);
+        n.push(parse_num(file, ln, 1, &cells[0])?);
+        t.push(parse_num(file, ln, 2, &cells[1])?);
     }
     if n.is_empty() {
         return Err(bad(format!("{file}: no rows")));
