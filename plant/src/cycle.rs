@@ -39,30 +39,6 @@ pub enum CycleError {
         /// Header as found.
         found: String,
     },
-    /// A row has fewer fields than the header.
-    #[error("{file}: row {row}: {found} fields, the header has {expected}")]
-    ShortRow {
-        /// File name.
-        file: String,
-        /// 1-based line number.
-        row: usize,
-        /// Fields found.
-        found: usize,
-        /// Fields in the header.
-        expected: usize,
-    },
-    /// A field is not a number.
-    #[error("{file}: row {row}, column `{column}`: `{value}` is not a number")]
-    NotANumber {
-        /// File name.
-        file: String,
-        /// 1-based line number.
-        row: usize,
-        /// Column name.
-        column: String,
-        /// Text found.
-        value: String,
-    },
     /// Time does not rise strictly.
     #[error("{file}: row {row}, column `time_s`: {value} does not exceed the previous time {previous}; allowed: strictly increasing time")]
     NonIncreasingTime {
@@ -89,9 +65,10 @@ pub enum CycleError {
         /// What is allowed.
         allowed: String,
     },
-    /// The CSV reader refused the text.
+    /// The CSV text is unusable: a row with fewer fields than the header, a field that is not
+    /// a number (both name the row, and the latter the column and the text found).
     #[error(transparent)]
-    Csv(hil_common::csv::CsvError),
+    Csv(CsvError),
     /// Fewer than two data rows.
     #[error("{file}: {rows} data rows; a cycle needs at least 2")]
     TooShort {
@@ -170,29 +147,14 @@ impl Cycle {
         for r in csv.rows() {
             let row = r.line();
             if r.len() < header.len() {
-                return Err(CycleError::ShortRow {
+                return Err(CycleError::Csv(CsvError::FieldCount {
                     file: file.to_string(),
                     row,
                     found: r.len(),
                     expected: header.len(),
-                });
+                }));
             }
-            let num = |idx: usize| -> Result<f64, CycleError> {
-                csv.number(r, idx).map_err(|e| match e {
-                    CsvError::NotANumber {
-                        file,
-                        row,
-                        column,
-                        value,
-                    } => CycleError::NotANumber {
-                        file,
-                        row,
-                        column,
-                        value,
-                    },
-                    e => CycleError::Csv(e),
-                })
-            };
+            let num = |idx: usize| csv.number(r, idx).map_err(CycleError::Csv);
             let t = num(it)?;
             let v = num(iv)?;
             if !t.is_finite() {

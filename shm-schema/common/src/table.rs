@@ -197,25 +197,20 @@ pub fn eval_fraction(xs: &[f64], ys: &[f64], x: f64) -> f64 {
 /// at and outside the ends, NaN for NaN. Needs non-empty `xs`, `ys.len() == xs.len()`.
 #[inline]
 pub fn eval_slope(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let n = xs.len();
-    if n == 1 || x <= xs[0] {
-        return ys[0];
-    }
-    if x >= xs[n - 1] {
-        return ys[n - 1];
-    }
-    if x.is_nan() {
-        return f64::NAN;
-    }
-    // First index with xs[i] > x; 1 <= i <= n-1 here.
-    let i = xs.partition_point(|&b| b <= x);
-    slope(xs, ys, i, x)
+    slope_clamped(xs, ys, x, false)
 }
 
 /// Slope form, segment to the left of a breakpoint (`xs[i-1] < x <= xs[i]`), exact end values
 /// at and outside the ends, NaN for NaN. Needs non-empty `xs`, `ys.len() == xs.len()`.
 #[inline]
 pub fn eval_slope_left(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    slope_clamped(xs, ys, x, true)
+}
+
+/// The slope form with exact end values; `left` picks the segment that owns an interior
+/// breakpoint. NaN takes the first segment's formula, which gives NaN.
+#[inline]
+fn slope_clamped(xs: &[f64], ys: &[f64], x: f64, left: bool) -> f64 {
     let n = xs.len();
     if n == 1 || x <= xs[0] {
         return ys[0];
@@ -223,12 +218,14 @@ pub fn eval_slope_left(xs: &[f64], ys: &[f64], x: f64) -> f64 {
     if x >= xs[n - 1] {
         return ys[n - 1];
     }
-    if x.is_nan() {
-        // The first segment's formula, which gives NaN.
-        return slope(xs, ys, 1, x);
-    }
-    // First index with xs[i] >= x; 1 <= i <= n-1 here.
-    let i = xs.partition_point(|&b| b < x);
+    // Here 1 <= i <= n-1: the first index with xs[i] >= x (left) or xs[i] > x (right).
+    let i = if x.is_nan() {
+        1
+    } else if left {
+        xs.partition_point(|&b| b < x)
+    } else {
+        xs.partition_point(|&b| b <= x)
+    };
     slope(xs, ys, i, x)
 }
 
