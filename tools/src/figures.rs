@@ -123,30 +123,39 @@ pub struct Trace {
 impl Trace {
     /// Reads a trace CSV written by a run.
     pub fn read_csv(path: &Path) -> Result<Self> {
-        let mut rdr = csv::Reader::from_path(path)
-            .with_context(|| format!("opening trace {}", path.display()))?;
-        let headers = rdr
-            .headers()
-            .with_context(|| format!("reading the header of {}", path.display()))?
-            .clone();
+        let file = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("opening trace {file}"))?;
+        let mut rows = hil_common::csv::rows(&text, &file);
+        let header = rows
+            .next()
+            .with_context(|| format!("reading the header of {file}: no header row"))??;
+        let headers = header.fields();
         let index: HashMap<String, usize> = headers
             .iter()
             .enumerate()
             .map(|(i, h)| (h.to_string(), i))
             .collect();
         let mut columns = vec![Vec::new(); headers.len()];
-        for (row, rec) in rdr.records().enumerate() {
-            let rec = rec.with_context(|| format!("{}: row {}", path.display(), row + 2))?;
-            for (i, field) in rec.iter().enumerate().take(columns.len()) {
-                let v = match field {
+        for rec in rows {
+            let rec = rec?;
+            if rec.len() != headers.len() {
+                bail!(
+                    "{file}: row {}: {} fields, the header has {}",
+                    rec.line(),
+                    rec.len(),
+                    headers.len()
+                );
+            }
+            for (i, field) in rec.fields().iter().enumerate() {
+                let v = match field.as_str() {
                     "EV" => 0.0,
                     "HEV" => 1.0,
                     "REGEN" => 2.0,
                     f => f.parse::<f64>().with_context(|| {
                         format!(
-                            "{}: row {}, column '{}': '{}' is not a number",
-                            path.display(),
-                            row + 2,
+                            "{file}: row {}, column '{}': '{}' is not a number",
+                            rec.line(),
                             &headers[i],
                             f
                         )

@@ -150,59 +150,14 @@ impl CsvText {
 
     /// Parses `text`; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, CsvError> {
-        let mut reader = ::csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .quoting(false)
-            .trim(::csv::Trim::All)
-            .terminator(::csv::Terminator::Any(b'\n'))
-            .from_reader(text.as_bytes());
-        let bytes = text.as_bytes();
-        let mut lines = Vec::new();
-        let mut record = ::csv::StringRecord::new();
-        // The line number of byte `at`, advanced record by record. The reader counts the empty
-        // lines it skips into the next record, so a record's own line is found from its first
-        // byte that is not a line end.
-        let (mut at, mut line) = (0usize, 1usize);
-        loop {
-            match reader.read_record(&mut record) {
-                Ok(false) => break,
-                Ok(true) => {}
-                Err(e) => {
-                    return Err(CsvError::Syntax {
-                        file: file.to_string(),
-                        row: e.position().map_or(line, |p| p.line() as usize),
-                        message: e.to_string(),
-                    })
-                }
-            }
-            let mut start = record
-                .position()
-                .map_or(at, |p| p.byte() as usize)
-                .clamp(at, bytes.len());
-            while bytes.get(start) == Some(&b'\n') {
-                start += 1;
-            }
-            line += bytes[at..start].iter().filter(|&&b| b == b'\n').count();
-            at = start;
-            let first = record.get(0).unwrap_or("");
-            let blank = record.len() <= 1 && first.is_empty();
-            if blank || first.starts_with('#') {
-                continue;
-            }
-            lines.push(Row {
-                line,
-                fields: record.iter().map(str::to_string).collect(),
-            });
-        }
-        let mut lines = lines.into_iter();
+        let mut lines = rows(text, file);
         let header = lines.next().ok_or_else(|| CsvError::NoHeader {
             file: file.to_string(),
-        })?;
+        })??;
         Ok(Self {
             file: file.to_string(),
             header,
-            rows: lines.collect(),
+            rows: lines.collect::<Result<_, _>>()?,
         })
     }
 
@@ -293,6 +248,81 @@ impl CsvText {
     }
 }
 
+/// The rows of `text` one at a time, the header first, with the rules of the module (comments
+/// and blank lines skipped, fields trimmed, quotes plain): for files too large to hold as
+/// [`CsvText`]. `file` names the text in errors.
+pub fn rows<'a>(text: &'a str, file: &'a str) -> Rows<'a> {
+    Rows {
+        reader: ::csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .quoting(false)
+            .trim(::csv::Trim::All)
+            .terminator(::csv::Terminator::Any(b'\n'))
+            .from_reader(text.as_bytes()),
+        bytes: text.as_bytes(),
+        file,
+        record: ::csv::StringRecord::new(),
+        at: 0,
+        line: 1,
+    }
+}
+
+/// Iterator over the rows of a CSV text, from [`rows`].
+pub struct Rows<'a> {
+    reader: ::csv::Reader<&'a [u8]>,
+    bytes: &'a [u8],
+    file: &'a str,
+    record: ::csv::StringRecord,
+    // The line number of byte `at`, advanced record by record. The reader counts the empty
+    // lines it skips into the next record, so a record's own line is found from its first byte
+    // that is not a line end.
+    at: usize,
+    line: usize,
+}
+
+impl Iterator for Rows<'_> {
+    type Item = Result<Row, CsvError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            match self.reader.read_record(&mut self.record) {
+                Ok(false) => return None,
+                Ok(true) => {}
+                Err(e) => {
+                    return Some(Err(CsvError::Syntax {
+                        file: self.file.to_string(),
+                        row: e.position().map_or(self.line, |p| p.line() as usize),
+                        message: e.to_string(),
+                    }))
+                }
+            }
+            let mut start = self
+                .record
+                .position()
+                .map_or(self.at, |p| p.byte() as usize)
+                .clamp(self.at, self.bytes.len());
+            while self.bytes.get(start) == Some(&b'\n') {
+                start += 1;
+            }
+            self.line += self.bytes[self.at..start]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count();
+            self.at = start;
+            let first = self.record.get(0).unwrap_or("");
+            let blank = self.record.len() <= 1 && first.is_empty();
+            if blank || first.starts_with('#') {
+                continue;
+            }
+            return Some(Ok(Row {
+                line: self.line,
+                fields: self.record.iter().map(str::to_string).collect(),
+            }));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -308,6 +338,14 @@ mod tests {
         assert_eq!(lines, [5, 7, 9]);
         assert_eq!(c.rows()[1].fields(), ["1", "2.5"]);
         assert_eq!(c.rows()[2].fields(), ["2", "3"]);
+    }
+
+    #[test]
+    fn the_row_iterator_yields_what_parse_keeps() {
+        let c = CsvText::parse(TEXT, "c.csv").unwrap();
+        let all: Vec<Row> = rows(TEXT, "c.csv").collect::<Result<_, _>>().unwrap();
+        assert_eq!(all[0], *c.header());
+        assert_eq!(all[1..], *c.rows());
     }
 
     #[test]
