@@ -34,10 +34,7 @@
 //! quadratic in sqrt(P), see [`FlowDemand::pressure_for_flow_pa`].
 
 use super::params::HydraulicsParams;
-use hil_common::units::{celsius_to_kelvin, PA_PER_BAR};
-
-/// Cubic metres per second in one litre per minute.
-pub use hil_common::units::M3_S_PER_L_MIN;
+use hil_common::units::{celsius_to_kelvin, M3_S_PER_L_MIN, PA_PER_BAR};
 
 /// The constant added to the viscosity (cSt) inside Walther's double logarithm, ASTM D341.
 const WALTHER_OFFSET_CST: f64 = 0.7;

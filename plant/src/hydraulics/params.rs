@@ -365,7 +365,7 @@ impl HydraulicsParams {
                      share, {:.3} L/min)",
                     f.cold_flow_l_min,
                     f.hot_flow_l_min,
-                    fit.orifice_flow_ref_m3_s * super::flow::M3_S_PER_L_MIN.recip()
+                    fit.orifice_flow_ref_m3_s * hil_common::units::M3_S_PER_L_MIN.recip()
                 ),
             );
         }
