@@ -302,8 +302,7 @@ fn data_lines(text: &str, file: &str) -> Result<CsvText, ConfigError> {
     })
 }
 
-fn parse_num(file: &str, row: usize, column: &str, s: impl AsRef<str>) -> Result<f64, ConfigError> {
-    let s = s.as_ref();
+fn parse_num(file: &str, row: usize, column: &str, s: &str) -> Result<f64, ConfigError> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
         _ => Err(ConfigError::Data {
