@@ -13,8 +13,9 @@ const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
 /// Name that selects the built-in FTP-72 cycle in [`Cycle::resolve`].
 pub const FTP72_NAME: &str = "ftp72";
 
-/// km/h per m/s.
-const KMH_PER_MPS: f64 = 3.6;
+use hil_common::csv::{CsvError, CsvText};
+use hil_common::table;
+use hil_common::units::KMH_PER_MPS;
 
 /// Why a cycle file cannot be used. Every variant names the file, and where it applies the row
 /// (1-based line number in the file) and the column.
@@ -37,30 +38,6 @@ pub enum CycleError {
         column: String,
         /// Header as found.
         found: String,
-    },
-    /// A row has fewer fields than the header.
-    #[error("{file}: row {row}: {found} fields, the header has {expected}")]
-    ShortRow {
-        /// File name.
-        file: String,
-        /// 1-based line number.
-        row: usize,
-        /// Fields found.
-        found: usize,
-        /// Fields in the header.
-        expected: usize,
-    },
-    /// A field is not a number.
-    #[error("{file}: row {row}, column `{column}`: `{value}` is not a number")]
-    NotANumber {
-        /// File name.
-        file: String,
-        /// 1-based line number.
-        row: usize,
-        /// Column name.
-        column: String,
-        /// Text found.
-        value: String,
     },
     /// Time does not rise strictly.
     #[error("{file}: row {row}, column `time_s`: {value} does not exceed the previous time {previous}; allowed: strictly increasing time")]
@@ -88,6 +65,10 @@ pub enum CycleError {
         /// What is allowed.
         allowed: String,
     },
+    /// The CSV text is unusable: a row with fewer fields than the header, a field that is not
+    /// a number (both name the row, and the latter the column and the text found).
+    #[error(transparent)]
+    Csv(CsvError),
     /// Fewer than two data rows.
     #[error("{file}: {rows} data rows; a cycle needs at least 2")]
     TooShort {
@@ -119,12 +100,12 @@ impl Cycle {
 
     /// Reads a cycle CSV file.
     pub fn from_csv_path(path: &Path) -> Result<Self, CycleError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| CycleError::Io {
-            file: file.clone(),
-            message: e.to_string(),
+        let csv = CsvText::read(path).map_err(|e| match e {
+            CsvError::Io { file, message } => CycleError::Io { file, message },
+            CsvError::NoHeader { file } => CycleError::TooShort { file, rows: 0 },
+            e => CycleError::Csv(e),
         })?;
-        Self::from_csv_str(&text, &file)
+        Self::from_csv(&csv)
     }
 
     /// `"ftp72"` names the built-in cycle; anything else is a path to a CSV file.
@@ -139,21 +120,22 @@ impl Cycle {
     /// Parses cycle CSV text; `file` names the source in errors. Lines starting with `#` and
     /// blank lines are skipped.
     pub fn from_csv_str(text: &str, file: &str) -> Result<Self, CycleError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim()))
-            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (_, header) = lines.next().ok_or_else(|| CycleError::TooShort {
-            file: file.to_string(),
-            rows: 0,
+        let csv = CsvText::parse(text, file).map_err(|e| match e {
+            CsvError::NoHeader { file } => CycleError::TooShort { file, rows: 0 },
+            e => CycleError::Csv(e),
         })?;
-        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-        let find = |name: &str| cols.iter().position(|c| *c == name);
+        Self::from_csv(&csv)
+    }
+
+    /// The cycle in a parsed CSV text: columns `time_s`, `speed_kmh` and optionally `grade_pct`.
+    fn from_csv(csv: &CsvText) -> Result<Self, CycleError> {
+        let file = csv.file();
+        let header = csv.header();
+        let find = |name: &str| header.fields().iter().position(|c| c == name);
         let missing = |name: &str| CycleError::MissingColumn {
             file: file.to_string(),
             column: name.to_string(),
-            found: header.to_string(),
+            found: header.joined(),
         };
         let it = find("time_s").ok_or_else(|| missing("time_s"))?;
         let iv = find("speed_kmh").ok_or_else(|| missing("speed_kmh"))?;
@@ -162,26 +144,17 @@ impl Cycle {
         let mut time_s = Vec::new();
         let mut speed_mps = Vec::new();
         let mut grade = Vec::new();
-        for (row, line) in lines {
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            if fields.len() < cols.len() {
-                return Err(CycleError::ShortRow {
+        for r in csv.rows() {
+            let row = r.line();
+            if r.len() < header.len() {
+                return Err(CycleError::Csv(CsvError::FieldCount {
                     file: file.to_string(),
                     row,
-                    found: fields.len(),
-                    expected: cols.len(),
-                });
+                    found: r.len(),
+                    expected: header.len(),
+                }));
             }
-            let num = |idx: usize| -> Result<f64, CycleError> {
-                fields[idx]
-                    .parse::<f64>()
-                    .map_err(|_| CycleError::NotANumber {
-                        file: file.to_string(),
-                        row,
-                        column: cols[idx].to_string(),
-                        value: fields[idx].to_string(),
-                    })
-            };
+            let num = |idx: usize| csv.number(r, idx).map_err(CycleError::Csv);
             let t = num(it)?;
             let v = num(iv)?;
             if !t.is_finite() {
@@ -275,55 +248,28 @@ impl Cycle {
 
     #[inline]
     fn locate(&self, t: f64) -> (usize, f64) {
-        let ts = &self.time_s;
-        let n = ts.len();
-        if t <= ts[0] || t.is_nan() {
-            return (0, 0.0);
-        }
-        if t >= ts[n - 1] {
-            return (n - 2, 1.0);
-        }
-        let j = ts.partition_point(|&v| v <= t) - 1;
-        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+        table::locate(&self.time_s, t)
     }
 
     /// Target speed at time t, m/s.
     #[inline]
     pub fn speed_at_mps(&self, t_s: f64) -> f64 {
         let (j, f) = self.locate(t_s);
-        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+        table::fraction(&self.speed_mps, j, f)
     }
 
     /// Segment and fraction for time t, searching from `hint` (the segment of the previous
     /// call), so that a forward-running caller pays O(1) per call.
     #[inline]
     fn locate_from(&self, hint: &mut usize, t: f64) -> (usize, f64) {
-        let ts = &self.time_s;
-        let n = ts.len();
-        if t <= ts[0] || t.is_nan() {
-            *hint = 0;
-            return (0, 0.0);
-        }
-        if t >= ts[n - 1] {
-            *hint = n - 2;
-            return (n - 2, 1.0);
-        }
-        let mut j = (*hint).min(n - 2);
-        while ts[j + 1] <= t {
-            j += 1;
-        }
-        while ts[j] > t {
-            j -= 1;
-        }
-        *hint = j;
-        (j, (t - ts[j]) / (ts[j + 1] - ts[j]))
+        table::locate_from(&self.time_s, hint, t)
     }
 
     /// Target speed at time t, m/s, with a search hint (see [`Cycle::speed_at_mps`]).
     #[inline]
     pub fn speed_at_mps_from(&self, hint: &mut usize, t_s: f64) -> f64 {
         let (j, f) = self.locate_from(hint, t_s);
-        self.speed_mps[j] + f * (self.speed_mps[j + 1] - self.speed_mps[j])
+        table::fraction(&self.speed_mps, j, f)
     }
 
     /// Road grade at time t, rise over run (0.01 = 1 %).
@@ -333,7 +279,7 @@ impl Cycle {
             return 0.0;
         }
         let (j, f) = self.locate(t_s);
-        self.grade[j] + f * (self.grade[j + 1] - self.grade[j])
+        table::fraction(&self.grade, j, f)
     }
 
     /// Distance of the target trace, m (trapezoidal over the rows).

@@ -20,7 +20,6 @@ pub mod output;
 pub mod plant;
 pub mod runner;
 pub mod summary;
-pub mod table;
 pub mod totals;
 pub mod trace;
 pub mod transmission;

@@ -27,6 +27,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use closed_loop::{Pacing, Transport};
+use hil_common::units::KMH_PER_MPS;
 use plant::cycle::Cycle;
 use serde::Serialize;
 use shm_schema::{ServiceNames, Strategy};
@@ -35,9 +36,6 @@ use shm_transport::WaitChoice;
 
 use crate::run;
 use crate::BadInput;
-
-/// km/h per m/s (unit conversion of the cycle's speed column).
-const KMH_PER_MPS: f64 = 3.6;
 
 /// Options of `hil soak`.
 #[derive(clap::Args, Debug, Clone)]

@@ -47,23 +47,11 @@ impl Lookup1 {
         })
     }
 
-    /// Linear interpolation, clamped to the end values outside the breakpoints.
+    /// Linear interpolation, clamped to the end values outside the breakpoints: the slope form
+    /// on the segment to the left of a breakpoint ([`hil_common::table::eval_slope_left`]).
+    #[inline]
     pub fn eval(&self, x: f64) -> f64 {
-        let n = self.x.len();
-        if n == 1 || x <= self.x[0] {
-            return self.y[0];
-        }
-        if x >= self.x[n - 1] {
-            return self.y[n - 1];
-        }
-        // x lies strictly inside [x0, x_{n-1}], so some interval contains it.
-        let mut i = 1;
-        while i < n - 1 && self.x[i] < x {
-            i += 1;
-        }
-        let (x0, x1) = (self.x[i - 1], self.x[i]);
-        let (y0, y1) = (self.y[i - 1], self.y[i]);
-        y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+        hil_common::table::eval_slope_left(&self.x, &self.y, x)
     }
 
     /// The breakpoints.

@@ -21,7 +21,9 @@
 
 use shm_schema::{ControlCommand, HpcuMode, PlantState, MAX_ELEMENTS};
 
-use super::{Plant, M_PER_KM};
+use hil_common::units::M_PER_KM;
+
+use super::Plant;
 use crate::battery::BatteryOutput;
 use crate::drivetrain::{self, ChainInput, ChainOutput, ChainState, GEARBOX, GROUND, MODE_CLUTCH};
 use crate::engine::EngineOutput;
