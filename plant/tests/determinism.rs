@@ -6,46 +6,12 @@ use plant::{Plant, PlantConfig};
 use shm_schema::{ControlCommand, PlantState};
 use xxhash_rust::xxh3::Xxh3;
 
+/// Hashes every field of the state by construction: the derived `Debug` text names each field
+/// and prints floats in their shortest round-trip form, so a field added to `PlantState` is
+/// hashed without this test changing (the trace row's generated `hash_into` does the same for
+/// the trace's columns).
 fn hash_state(h: &mut Xxh3, s: &PlantState) {
-    h.update(&s.header.step.to_le_bytes());
-    for v in [
-        s.header.sim_time_s,
-        s.accel_pedal,
-        s.brake_pedal,
-        s.vehicle_speed_mps,
-        s.vehicle_accel_mps2,
-        s.engine_speed_rad_s,
-        s.input_speed_rad_s,
-        s.output_speed_rad_s,
-        s.engine_max_torque_nm,
-        s.motor_max_torque_nm,
-        s.motor_min_torque_nm,
-        s.soc,
-        s.battery_voltage_v,
-        s.battery_current_a,
-        s.battery_max_discharge_w,
-        s.battery_max_charge_w,
-        s.line_pressure_pa,
-        s.atf_temp_c,
-        s.mop_flow_m3_s,
-        s.demand_flow_m3_s,
-        s.mode_clutch_pressure_pa,
-    ]
-    .iter()
-    .chain(s.element_pressure_pa.iter())
-    {
-        h.update(&v.to_bits().to_le_bytes());
-    }
-    for v in [
-        s.gear as u32,
-        s.shift_phase,
-        s.engine_state,
-        s.mode_clutch_state,
-        s.slip_flags,
-        s.fault_flags,
-    ] {
-        h.update(&v.to_le_bytes());
-    }
+    h.update(format!("{s:?}").as_bytes());
 }
 
 /// Records the command sequence of a scripted run, then replays it open loop.
