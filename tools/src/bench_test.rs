@@ -38,6 +38,25 @@ const BUILTIN_BENCH_ORIGIN: &str = "plant/config/bench_test.toml";
 /// The paper's bench results: line pressure lower under the optimal strategy, %, by gear (EV).
 const PAPER_REDUCTION_PCT: [(i32, f64); 2] = [(1, 5.0), (3, 20.0)];
 
+/// The bench's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchMode {
+    /// Mode clutch open, the motor alone drives.
+    Ev,
+    /// Mode clutch applied, the unfired engine turns with the input shaft.
+    Hev,
+}
+
+impl BenchMode {
+    /// The name in folders and file names.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Ev => "ev",
+            Self::Hev => "hev",
+        }
+    }
+}
+
 /// Options of `hil bench-test`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -45,8 +64,8 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     pub gear: i32,
     /// Mode: ev (mode clutch open) or hev (mode clutch applied).
-    #[arg(long, default_value = "ev")]
-    pub mode: String,
+    #[arg(long, value_enum, default_value_t = BenchMode::Ev)]
+    pub mode: BenchMode,
     /// Bench settings (default: the built-in plant/config/bench_test.toml).
     #[arg(long, value_name = "PATH")]
     pub bench_config: Option<PathBuf>,
@@ -417,15 +436,7 @@ pub fn write_figure(path: &Path, r: &BenchResult) -> Result<()> {
 
 /// Runs the subcommand.
 pub fn main(args: Args) -> Result<ExitCode> {
-    let hev = match args.mode.as_str() {
-        "ev" => false,
-        "hev" => true,
-        m => {
-            return Err(anyhow::Error::new(BadInput(format!(
-                "--mode '{m}': allowed ev or hev"
-            ))))
-        }
-    };
+    let hev = args.mode == BenchMode::Hev;
     if !(1..=6).contains(&args.gear) {
         return Err(anyhow::Error::new(BadInput(format!(
             "--gear {}: allowed 1 to 6",
@@ -445,10 +456,14 @@ pub fn main(args: Args) -> Result<ExitCode> {
     let cal = Calibration::builtin().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let r = bench_test(&cfg, &cal, &bench, args.gear, hev)?;
     let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!("bench-test-g{}-{}", args.gear, args.mode))
+        PathBuf::from("runs").join(format!("bench-test-g{}-{}", args.gear, args.mode.as_str()))
     });
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let fig = out.join(format!("fig_bench_gear{}_{}.svg", args.gear, args.mode));
+    let fig = out.join(format!(
+        "fig_bench_gear{}_{}.svg",
+        args.gear,
+        args.mode.as_str()
+    ));
     write_figure(&fig, &r)?;
     std::fs::write(
         out.join("bench.json"),

@@ -33,12 +33,37 @@ use shm_schema::{ServiceNames, Strategy};
 use crate::figures::{write_panels, Panel, Series};
 use crate::BadInput;
 
+/// The assumptions a study can vary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StudyParam {
+    /// ATF temperature, deg C (hydraulics.toml atf.temp_c).
+    AtfTemp,
+    /// MOP displacement, cc/rev (hydraulics.toml mop.displacement_cc_per_rev).
+    MopDisplacement,
+    /// Plate friction coefficient in the plant, the map calibrated for the built-in one.
+    Mu,
+    /// Existing law's form: 0 from Pinit, 1 anchored at the optimal method's margin.
+    ExistingAnchor,
+}
+
+impl StudyParam {
+    /// The name on the command line and in file names.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::AtfTemp => "atf-temp",
+            Self::MopDisplacement => "mop-displacement",
+            Self::Mu => "mu",
+            Self::ExistingAnchor => "existing-anchor",
+        }
+    }
+}
+
 /// Options of `hil study`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// atf-temp, mop-displacement, mu or existing-anchor.
-    #[arg(long, default_value = "atf-temp")]
-    pub param: String,
+    /// The assumption to vary.
+    #[arg(long, value_enum, default_value_t = StudyParam::AtfTemp)]
+    pub param: StudyParam,
     /// Values to try, comma separated (default: the parameter's span from TARGET_HEV.md).
     #[arg(long, value_delimiter = ',')]
     pub values: Vec<f64>,
@@ -250,11 +275,11 @@ pub fn table(param: &str, rows: &[StudyRow]) -> String {
 
 /// Runs the subcommand.
 pub fn main(args: Args) -> Result<ExitCode> {
+    let param = args.param.as_str();
     let values = if args.values.is_empty() {
-        default_values(&args.param).ok_or_else(|| {
+        default_values(param).ok_or_else(|| {
             anyhow::Error::new(BadInput(format!(
-                "--param '{}': allowed atf-temp, mop-displacement, mu, existing-anchor",
-                args.param
+                "--param '{param}': allowed atf-temp, mop-displacement, mu, existing-anchor"
             )))
         })?
     } else {
@@ -267,17 +292,17 @@ pub fn main(args: Args) -> Result<ExitCode> {
     }
     let cycle =
         Cycle::resolve(&args.cycle).map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let rows = study(&args.param, &values, &cycle)?;
+    let rows = study(param, &values, &cycle)?;
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("study-{}", args.param)));
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("study-{}", param)));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(
         out.join("study.json"),
         serde_json::to_string_pretty(&rows)? + "\n",
     )?;
-    std::fs::write(out.join("study.md"), table(&args.param, &rows))?;
+    std::fs::write(out.join("study.md"), table(param, &rows))?;
     let x: Vec<f64> = rows.iter().map(|r| r.value).collect();
     let y: Vec<f64> = rows.iter().map(|r| r.improvement_pct).collect();
     let mop: Vec<f64> = rows
@@ -294,12 +319,9 @@ pub fn main(args: Args) -> Result<ExitCode> {
         (lo - 1.0, lo + 1.0)
     };
     write_panels(
-        &out.join(format!("study_{}.svg", args.param)),
-        &format!(
-            "Fuel saving of the optimal line pressure against {}",
-            args.param
-        ),
-        unit(&args.param),
+        &out.join(format!("study_{}.svg", param)),
+        &format!("Fuel saving of the optimal line pressure against {}", param),
+        unit(param),
         span,
         &[
             Panel {
@@ -315,7 +337,7 @@ pub fn main(args: Args) -> Result<ExitCode> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
-        print!("{}", table(&args.param, &rows));
+        print!("{}", table(param, &rows));
         println!();
         println!("written: {}", out.display());
     }

@@ -78,13 +78,17 @@ fn json_carries_the_documented_keys() {
 
 #[test]
 fn bad_gear_mode_or_profile_exit_with_code_2_and_say_what_is_allowed() {
-    for args in [
-        vec!["bench-test", "--gear", "9"],
-        vec!["bench-test", "--mode", "turbo"],
+    for (args, says) in [
+        (vec!["bench-test", "--gear", "9"], "allowed"),
+        (
+            vec!["bench-test", "--mode", "turbo"],
+            "possible values: ev, hev",
+        ),
     ] {
         let out = hil().args(&args).output().expect("hil runs");
         assert_eq!(out.status.code(), Some(2), "{args:?}");
-        assert!(String::from_utf8_lossy(&out.stderr).contains("allowed"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
     }
     let bad = BENCH.replace("step_s = 3.0", "step_s = -1.0");
     let e = BenchConfig::from_toml_str(&bad, "my_bench.toml").unwrap_err();
