@@ -125,45 +125,53 @@ fn two_lockstep_runs_give_the_same_digest() {
     assert_eq!(digests[0], digests[1]);
 }
 
-/// Per-second digests of a run directory, in order.
-fn second_digests(dir: &std::path::Path) -> Vec<String> {
-    let text = std::fs::read_to_string(dir.join("digests.csv")).expect("digests.csv");
-    text.lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).expect("digest column").to_string())
-        .collect()
+/// The data rows of a full-rate trace.
+fn trace_lines(dir: &std::path::Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("trace.csv")).expect("trace.csv");
+    text.lines().skip(1).map(str::to_string).collect()
 }
 
 #[test]
 fn a_realtime_run_equals_lockstep_up_to_its_first_late_command() {
     let _g = serial();
     let dir = scratch("rt");
+    // The launch of Figure 15 (moves off at 346.45 s): commands change every step.
     let lock = hil_run(&[
+        "--t0",
+        "345",
         "--duration",
         "3",
+        "--trace-decimation",
+        "1",
         "--run-id",
         &run_id("rtlock"),
         "--out",
         dir.join("lock").to_str().unwrap(),
     ]);
     assert_eq!(lock.code(), Some(0), "{}", lock.stderr());
-    let lock_seconds = second_digests(&dir.join("lock"));
+    let lock_rows = trace_lines(&dir.join("lock"));
+    assert_eq!(lock_rows.len(), 3000);
     // A shared VM can steal the vCPU for milliseconds, so a real-time run may hold a late
-    // command; the run must equal lockstep bit for bit up to the first one, and entirely when
-    // there is none. Up to five attempts to see a clean run or at least one clean second.
-    let mut compared_seconds = 0;
+    // command; the run must equal lockstep bit for bit when there is none (digest), and row
+    // for row up to the first one (the full-rate trace: the row of step k is the state after
+    // command k). Up to five attempts to see a clean run or 1 000 compared steps.
+    let mut compared_steps = 0usize;
     let mut lates = Vec::new();
     for attempt in 0..5 {
         let out = dir.join(format!("rt{attempt}"));
         let rt = hil_run(&[
             // SCHED_FIFO when permitted (the run says so when not): a loaded 2-vCPU host
             // otherwise delays event wake-ups past the budget.
+            "--t0",
+            "345",
             "--duration",
             "3",
             "--pacing",
             "realtime",
             "--rt-priority",
             "50",
+            "--trace-decimation",
+            "1",
             "--run-id",
             &run_id(&format!("rt{attempt}")),
             "--out",
@@ -174,27 +182,27 @@ fn a_realtime_run_equals_lockstep_up_to_its_first_late_command() {
         assert_eq!(s(sm, "pacing"), "realtime");
         // Real time means real time: 3000 steps take 3 s.
         assert!(f(sm, "wall_s") >= 2.99, "wall {}", f(sm, "wall_s"));
+        assert_eq!(u(sm, "trace_rows_dropped"), 0);
         if u(sm, "late_commands") == 0 {
             assert_eq!(s(sm, "trace_digest"), s(lock.summary(), "trace_digest"));
             return;
         }
-        let first_late = u(sm, "first_late_step");
-        let clean = (first_late / 1000) as usize;
-        let rt_seconds = second_digests(&out);
+        let first_late = u(sm, "first_late_step") as usize;
+        let rt_rows = trace_lines(&out);
         assert_eq!(
-            rt_seconds[..clean],
-            lock_seconds[..clean],
-            "seconds before the first late command (step {first_late}) differ from lockstep"
+            rt_rows[..first_late],
+            lock_rows[..first_late],
+            "rows before the first late command (step {first_late}) differ from lockstep"
         );
-        compared_seconds += clean;
-        lates.push(u(sm, "late_commands"));
-        if compared_seconds >= 2 {
+        compared_steps += first_late;
+        lates.push((first_late, u(sm, "late_commands")));
+        if compared_steps >= 1_000 {
             return;
         }
     }
     assert!(
-        compared_seconds > 0,
-        "every real-time attempt had a late command in its first second: {lates:?}"
+        compared_steps > 0,
+        "every real-time attempt had a late command at its first step: {lates:?}"
     );
 }
 

@@ -403,9 +403,17 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
     let in_file = count_rows(&out.join("trace.csv"))?;
     let lost = expected as i64 - in_file as i64;
     if !summary.exit_reason.is_completed() || shm.code != crate::exit::OK {
+        let detail = if summary.failsafe.episodes > 0 {
+            format!(
+                "{} fail-safe episode(s), {} steps on the fail-safe command; {}",
+                summary.failsafe.episodes, summary.failsafe_steps, summary.exit_detail
+            )
+        } else {
+            summary.exit_detail.clone()
+        };
         failures.push(format!(
-            "run ended with {} (code {}): {}",
-            summary.exit_reason, shm.code, summary.exit_detail
+            "run ended with {} (code {}): {detail}",
+            summary.exit_reason, shm.code
         ));
     }
     if summary.steps != summary.total_steps {
