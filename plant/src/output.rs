@@ -10,10 +10,34 @@
 //! The first column, `cycle_time_s`, is the row's time on the drive cycle, t0 + t_k, so that a
 //! slice's trace lies over the cycle's; `time_s` is the time since the slice started, as the
 //! plant integrates it (and as the digest hashes it).
+//!
+//! Trusting what a run directory holds:
+//!
+//! - **No stale files.** A run writes into the directory it is given, which may hold the files
+//!   of an earlier run. [`prepare_run_dir`] runs before the first step: it refuses a path that
+//!   exists and is not a directory, creates the directory, checks that a file can be created in
+//!   it, and removes the run's own files ([`RUN_FILES`]: summary.json, digests.csv,
+//!   latency.hlog, trace.csv) left by an earlier run, so that an old summary can never sit
+//!   beside a new trace. Other files in the directory (a soak's cycle, a user's notes) are left
+//!   alone. Writing into a temporary sibling directory and renaming it into place was not
+//!   chosen: a rename cannot replace a non-empty directory, and a run's directory may hold
+//!   files that are not the run's.
+//! - **Atomic files.** summary.json, digests.csv and latency.hlog are written by
+//!   [`write_atomic`]: into a new temporary file in the same directory, flushed and fsynced,
+//!   then renamed over the target (and the directory fsynced). An error or a full disk midway
+//!   leaves the old file as it was (or no file), never a truncated one, and the error is
+//!   returned; the temporary file is removed. trace.csv streams during the run and is not
+//!   atomic; an aborted run's trace holds the rows up to the end.
+//! - **No symlinks followed.** Every file is opened with `O_NOFOLLOW` (a temporary file also
+//!   with `O_EXCL`), and [`prepare_run_dir`] removes a link planted under a run file's name
+//!   (removing a link removes the link, not its target); a rename over a link replaces the link.
+//!   A link planted in the directory can therefore never redirect a write to a file elsewhere.
 
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{bounded, SendError, Sender, TrySendError};
@@ -70,20 +94,29 @@ impl TraceOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     /// A file could not be created or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: io::Error,
+        /// The cause (in the message, not chained, so that it is printed once).
+        cause: io::Error,
+    },
+    /// The run directory cannot be used: it exists as something else, cannot be created, or
+    /// a file cannot be created in it.
+    #[error("run directory {path}: {what}")]
+    RunDir {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong, with the OS error.
+        what: String,
     },
     /// The summary could not be serialised.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Json {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: serde_json::Error,
+        /// The cause (in the message, not chained).
+        cause: serde_json::Error,
     },
     /// The writer thread panicked (a bug); rows after the panic are lost.
     #[error("trace writer thread for {0} panicked")]
@@ -91,15 +124,106 @@ pub enum OutputError {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> OutputError + '_ {
-    move |source| OutputError::Io {
+    move |cause| OutputError::Io {
         path: path.to_path_buf(),
-        source,
+        cause,
     }
 }
+
+/// The files a run writes into its directory; [`prepare_run_dir`] removes them first.
+pub const RUN_FILES: [&str; 4] = ["summary.json", "digests.csv", "latency.hlog", "trace.csv"];
 
 /// Creates the run directory (and its parents).
 pub fn create_run_dir(dir: &Path) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))
+}
+
+/// Makes `dir` ready for a run, before its first step: refuses a path that exists and is not a
+/// directory, creates the directory (and its parents), checks that a file can be created in it,
+/// and removes the [`RUN_FILES`] an earlier run left there (a symlink under such a name is
+/// removed, its target untouched). Other files stay.
+pub fn prepare_run_dir(dir: &Path) -> Result<(), OutputError> {
+    let bad = |what: String| OutputError::RunDir {
+        path: dir.to_path_buf(),
+        what,
+    };
+    match std::fs::metadata(dir) {
+        Ok(m) if !m.is_dir() => return Err(bad("exists and is not a directory".into())),
+        _ => {}
+    }
+    std::fs::create_dir_all(dir).map_err(|e| bad(format!("cannot be created: {e}")))?;
+    let probe = dir.join(format!(".hil-write-probe-{}", std::process::id()));
+    let _ = std::fs::remove_file(&probe);
+    new_file(&probe).map_err(|e| bad(format!("a file cannot be created in it: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+    for name in RUN_FILES {
+        match std::fs::remove_file(dir.join(name)) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(bad(format!("cannot remove the old {name}: {e}"))),
+        }
+    }
+    Ok(())
+}
+
+/// A new file at `path`: fails when anything (a file, a symlink) is already there.
+fn new_file(path: &Path) -> io::Result<File> {
+    OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(path)
+}
+
+/// Creates or truncates the file at `path`, refusing to follow a symlink there.
+fn create_nofollow(path: &Path) -> io::Result<File> {
+    OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(path)
+}
+
+static TEMP_SEQ: AtomicU64 = AtomicU64::new(0);
+
+/// Writes `path` atomically: `body` writes into a new temporary file in the same directory,
+/// which is flushed, fsynced and renamed over `path` (then the directory is fsynced). On an
+/// error anywhere (including a full disk) the temporary file is removed, `path` is left as it
+/// was, and the error names `path`. A symlink at `path` is replaced, not followed.
+pub fn write_atomic(
+    path: &Path,
+    body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> Result<(), OutputError> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| io_err(path)(io::Error::other("no file name")))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        TEMP_SEQ.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = new_file(&tmp).and_then(|file| {
+        let mut out = BufWriter::new(file);
+        body(&mut out)?;
+        let file = out.into_inner().map_err(io::IntoInnerError::into_error)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io_err(path)(e));
+    }
+    // The rename is durable once the directory is; a failure here loses nothing written.
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }
 
 /// What the trace writer did.
@@ -145,7 +269,7 @@ impl TraceWriter {
         if opts.decimation == 0 {
             return Ok(w);
         }
-        let file = File::create(path).map_err(io_err(path))?;
+        let file = create_nofollow(path).map_err(io_err(path))?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         write_header(&mut out).map_err(io_err(path))?;
         let (tx, rx) = bounded::<TraceRow>(opts.channel_rows.max(1));
@@ -223,30 +347,31 @@ fn write_header(out: &mut impl Write) -> io::Result<()> {
     TraceRow::write_header(out)
 }
 
-/// Writes `summary.json` (pretty, stable key order) and returns its path.
+/// Writes `summary.json` (pretty, stable key order) atomically and returns its path.
 pub fn write_summary(dir: &Path, summary: &RunSummary) -> Result<PathBuf, OutputError> {
     let path = dir.join("summary.json");
-    let text = serde_json::to_string_pretty(summary).map_err(|source| OutputError::Json {
+    let text = serde_json::to_string_pretty(summary).map_err(|cause| OutputError::Json {
         path: path.clone(),
-        source,
+        cause,
     })?;
-    std::fs::write(&path, text + "\n").map_err(io_err(&path))?;
+    write_atomic(&path, |out| {
+        out.write_all(text.as_bytes())?;
+        out.write_all(b"\n")
+    })?;
     Ok(path)
 }
 
 /// Writes `digests.csv`: one xxh3 digest per simulated second (rows of steps 1000 s to
-/// 1000 s + 999), so that a diverging run can be located to the second.
+/// 1000 s + 999), so that a diverging run can be located to the second. Written atomically.
 pub fn write_second_digests(dir: &Path, digests: &[u64]) -> Result<PathBuf, OutputError> {
     let path = dir.join("digests.csv");
-    let mut out = BufWriter::new(File::create(&path).map_err(io_err(&path))?);
-    let mut body = || -> io::Result<()> {
+    write_atomic(&path, |out| {
         writeln!(out, "second,digest")?;
         for (s, d) in digests.iter().enumerate() {
             writeln!(out, "{s},{d:016x}")?;
         }
-        out.flush()
-    };
-    body().map_err(io_err(&path))?;
+        Ok(())
+    })?;
     Ok(path)
 }
 
@@ -291,22 +416,22 @@ impl LatencyHistogram {
 
 /// Writes the histograms as one HdrHistogram interval log (`latency.hlog`, V2 deflate encoding,
 /// one interval per histogram tagged with its name), readable by HdrHistogram's log tools.
+/// Written atomically.
 pub fn write_histograms(
     dir: &Path,
     hists: &[&LatencyHistogram],
     wall_s: f64,
 ) -> Result<PathBuf, OutputError> {
     let path = dir.join("latency.hlog");
-    let mut file = BufWriter::new(File::create(&path).map_err(io_err(&path))?);
     let mut ser = V2DeflateSerializer::new();
     let now = std::time::SystemTime::now();
-    let mut body = || -> io::Result<()> {
+    write_atomic(&path, |file| {
         let mut log = IntervalLogWriterBuilder::new()
             .add_comment("hil latency histograms, values in nanoseconds")
             .with_start_time(now)
             .with_base_time(now)
             .with_max_value_divisor(1.0)
-            .begin_log_with(&mut file, &mut ser)?;
+            .begin_log_with(file, &mut ser)?;
         for h in hists {
             if h.hist.is_empty() {
                 continue;
@@ -321,9 +446,7 @@ pub fn write_histograms(
             .map_err(|e| io::Error::other(format!("{e:?}")))?;
         }
         Ok(())
-    };
-    body().map_err(io_err(&path))?;
-    file.flush().map_err(io_err(&path))?;
+    })?;
     Ok(path)
 }
 
@@ -437,6 +560,100 @@ mod tests {
         w.offer(0, &TraceRow::default());
         assert_eq!(w.finish().expect("finish"), TraceStats::default());
         assert!(!d.join("trace.csv").exists());
+    }
+
+    fn entries(d: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .expect("read dir")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn an_error_midway_through_an_atomic_write_leaves_the_old_file_and_no_temporary() {
+        let d = dir("atomic");
+        let path = d.join("summary.json");
+        std::fs::write(&path, "old summary\n").expect("old");
+        let err = write_atomic(&path, |out| {
+            out.write_all(b"{ \"half\": ")?;
+            out.flush()?;
+            Err(io::Error::new(io::ErrorKind::StorageFull, "disk full"))
+        })
+        .expect_err("the body failed");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("summary.json") && msg.contains("disk full"),
+            "{msg}"
+        );
+        assert_eq!(msg.matches("disk full").count(), 1, "{msg}");
+        assert_eq!(
+            std::fs::read_to_string(&path).expect("read"),
+            "old summary\n"
+        );
+        assert_eq!(entries(&d), ["summary.json"]);
+        write_atomic(&path, |out| out.write_all(b"new\n")).expect("write");
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), "new\n");
+        assert_eq!(entries(&d), ["summary.json"]);
+    }
+
+    #[test]
+    fn a_summary_that_cannot_be_written_leaves_the_old_one_intact() {
+        let d = dir("nodir");
+        let path = d.join("summary.json");
+        std::fs::write(&path, "old").expect("old");
+        // A directory where the temporary file would go: its creation fails.
+        let gone = d.join("gone");
+        assert!(write_atomic(&gone.join("summary.json"), |o| o.write_all(b"x")).is_err());
+        // The rename fails (the target is a non-empty directory): the old file and nothing
+        // else stays.
+        let blocker = d.join("digests.csv");
+        std::fs::create_dir(&blocker).expect("mkdir");
+        std::fs::write(blocker.join("keep"), "k").expect("keep");
+        assert!(write_second_digests(&d, &[1, 2]).is_err());
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), "old");
+        assert_eq!(entries(&d), ["digests.csv", "summary.json"]);
+    }
+
+    #[test]
+    fn atomic_writes_and_the_trace_never_follow_a_symlink() {
+        let d = dir("links");
+        let victim = d.join("victim.txt");
+        std::fs::write(&victim, "precious").expect("victim");
+        let run = d.join("run");
+        create_run_dir(&run).expect("run dir");
+        std::os::unix::fs::symlink(&victim, run.join("summary.json")).expect("link");
+        std::os::unix::fs::symlink(&victim, run.join("trace.csv")).expect("link");
+        write_atomic(&run.join("summary.json"), |o| o.write_all(b"{}\n")).expect("write");
+        assert!(TraceWriter::start(&run.join("trace.csv"), 1).is_err());
+        assert_eq!(std::fs::read_to_string(&victim).expect("read"), "precious");
+        let meta = std::fs::symlink_metadata(run.join("summary.json")).expect("meta");
+        assert!(meta.file_type().is_file());
+    }
+
+    #[test]
+    fn preparing_a_run_dir_removes_the_old_run_files_and_links_only() {
+        let d = dir("prepare");
+        let victim = d.join("victim.txt");
+        std::fs::write(&victim, "precious").expect("victim");
+        let run = d.join("run");
+        create_run_dir(&run).expect("run dir");
+        for name in ["summary.json", "digests.csv", "latency.hlog", "notes.txt"] {
+            std::fs::write(run.join(name), "old").expect("old");
+        }
+        std::os::unix::fs::symlink(&victim, run.join("trace.csv")).expect("link");
+        prepare_run_dir(&run).expect("prepare");
+        assert_eq!(entries(&run), ["notes.txt"]);
+        assert_eq!(std::fs::read_to_string(&victim).expect("read"), "precious");
+        prepare_run_dir(&d.join("new/deeper")).expect("created");
+        assert!(d.join("new/deeper").is_dir());
+        let e = prepare_run_dir(&victim).expect_err("a file");
+        assert!(e.to_string().contains("not a directory"), "{e}");
+        let e = prepare_run_dir(&victim.join("sub")).expect_err("under a file");
+        let msg = e.to_string();
+        assert_eq!(msg.matches("victim.txt").count(), 1, "{msg}");
+        assert_eq!(msg.matches("os error").count(), 1, "{msg}");
     }
 
     #[test]
