@@ -319,12 +319,10 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     pc.stdout(Stdio::piped()).stderr(Stdio::inherit());
     cc.stdout(Stdio::null()).stderr(Stdio::inherit());
 
-    // A summary left by an earlier run in the same directory must not pass for this one.
+    // Files left by an earlier run in the same directory must not pass for this one's, and an
+    // unusable directory is bad input before anything is spawned.
+    closed_loop::prepare_out(out).map_err(loop_error)?;
     let summary_path = out.join("summary.json");
-    if summary_path.exists() {
-        std::fs::remove_file(&summary_path)
-            .with_context(|| format!("removing the old {}", summary_path.display()))?;
-    }
     let mut plant = pc
         .spawn()
         .with_context(|| format!("starting {}", plant_bin.display()))?;
@@ -539,6 +537,8 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
+    // Both transports refuse an unusable --out before the first step, as bad input: run_shm
+    // before it spawns anything, ClosedLoop::new in process.
     let (summary, code, problems) = match args.transport {
         Transport::InProcess => {
             let spec = InProcessSpec {

@@ -164,8 +164,10 @@ pub struct ClosedLoop {
 }
 
 impl ClosedLoop {
-    /// A loop over `setup` (plant runner and SOC correction) and `link`, with `opts`. Creates the
-    /// run directory and starts the trace writer when `opts.out` is set.
+    /// A loop over `setup` (plant runner and SOC correction) and `link`, with `opts`. Prepares the
+    /// run directory ([`crate::prepare_out`]) and starts the trace writer when `opts.out` is
+    /// set; a directory that cannot be used is [`LoopError::BadInput`]. Output errors from
+    /// [`ClosedLoop::finish`] are [`LoopError::Fault`].
     pub fn new(setup: RunnerSetup, link: Link, opts: LoopOptions) -> Result<Self, LoopError> {
         let RunnerSetup {
             runner,
@@ -183,7 +185,7 @@ impl ClosedLoop {
         };
         let writer = match &opts.out {
             Some(dir) => {
-                output::create_run_dir(dir).map_err(|e| LoopError::Fault(e.to_string()))?;
+                crate::prepare_out(dir)?;
                 TraceWriter::start_with(
                     &dir.join("trace.csv"),
                     &TraceOptions {
@@ -198,7 +200,8 @@ impl ClosedLoop {
                         writer_delay_us: opts.trace_writer_delay_us,
                     },
                 )
-                .map_err(|e| LoopError::Fault(e.to_string()))?
+                // Before the first step: the user can fix it before the run.
+                .map_err(|e| LoopError::BadInput(format!("--out: {e}")))?
             }
             None => TraceWriter::start_with(std::path::Path::new(""), &TraceOptions::new(0))
                 .map_err(|e| LoopError::Fault(e.to_string()))?,

@@ -43,10 +43,12 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 /// Why a loop could not be built or finished.
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
-    /// A configuration, calibration, cycle or option is unusable: nothing ran.
+    /// A configuration, calibration, cycle or option is unusable, or the run directory cannot
+    /// be used (checked before the first step): nothing ran.
     #[error("{0}")]
     BadInput(String),
-    /// Files could not be written, or the transport could not be opened.
+    /// Files could not be written during or after the run, or the transport could not be
+    /// opened.
     #[error("{0}")]
     Fault(String),
 }
@@ -59,6 +61,13 @@ impl LoopError {
             Self::Fault(_) => EXIT_FAULT,
         }
     }
+}
+
+/// Makes `--out` ready before any work ([`plant::output::prepare_run_dir`]: a directory that can
+/// be written, without the files of an earlier run). A run directory that cannot be used is bad
+/// input (exit 2, whatever the transport): the user can fix it before the run.
+pub fn prepare_out(dir: &Path) -> Result<(), LoopError> {
+    plant::output::prepare_run_dir(dir).map_err(|e| LoopError::BadInput(format!("--out: {e}")))
 }
 
 /// Loads a controller calibration folder (None: the built-in one).

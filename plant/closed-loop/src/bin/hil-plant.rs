@@ -153,6 +153,7 @@ fn run(args: Args) -> Result<u8, LoopError> {
             "--watchdog-ms 0: allowed 1 or more".into(),
         ));
     }
+    closed_loop::prepare_out(&args.out)?;
     let opts = options(&args);
     let inputs = RunnerInputs {
         plant_config: args.plant_config.clone(),
