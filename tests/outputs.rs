@@ -246,3 +246,39 @@ fn hil_plant_refuses_an_out_under_a_file_with_exit_2_before_opening_the_transpor
     assert_eq!(err.matches("os error").count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_summary_that_cannot_be_written_after_the_run_is_a_fault_and_leaves_no_temporary() {
+    let _g = serial();
+    let dir = scratch("late-fault");
+    let out = dir.join("run");
+    let id = run_id("late-fault");
+    let child = std::process::Command::new(bin("hil"))
+        .args(["run", "--transport", "in-process", "--pacing", "realtime"])
+        .args(["--duration", "2", "--run-id", &id, "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once the trace exists the directory is prepared; then a non-empty directory takes the
+    // summary's name, so that the rename at the end fails.
+    let t0 = std::time::Instant::now();
+    while !out.join("trace.csv").exists() {
+        assert!(t0.elapsed().as_secs() < 10, "no trace.csv");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::fs::create_dir(out.join("summary.json")).unwrap();
+    std::fs::write(out.join("summary.json").join("keep"), "k").unwrap();
+    let r = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(err.contains("summary.json"), "{err}");
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
+    assert_eq!(
+        entries(&out),
+        ["digests.csv", "latency.hlog", "summary.json", "trace.csv"]
+    );
+    assert!(out.join("summary.json").join("keep").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
