@@ -19,11 +19,15 @@ fn full_rate_lockstep_keeps_every_row(transport: &str, duration: Option<&str>) {
     let dir = scratch(&format!("full-{transport}-{}", duration.unwrap_or("all")));
     let out = dir.join("run");
     let id = run_id(&format!("full-{transport}"));
+    // The point is the trace: a generous watchdog, so that a loaded host's stall of the
+    // controller for more than 100 ms does not end the run in fail-safe.
     let mut args = vec![
         "--transport",
         transport,
         "--trace-decimation",
         "1",
+        "--watchdog-ms",
+        "5000",
         "--run-id",
         id.as_str(),
         "--out",

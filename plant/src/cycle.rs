@@ -144,6 +144,7 @@ impl Cycle {
         let mut time_s = Vec::new();
         let mut speed_mps = Vec::new();
         let mut grade = Vec::new();
+        let mut lines = Vec::new();
         for r in csv.rows() {
             let row = r.line();
             if r.len() < header.len() {
@@ -202,6 +203,7 @@ impl Cycle {
                 None => 0.0,
             };
             time_s.push(t);
+            lines.push(row);
             speed_mps.push(v / KMH_PER_MPS);
             grade.push(g);
         }
@@ -213,8 +215,21 @@ impl Cycle {
         }
         // Time is relative to the first row.
         let t0 = time_s[0];
+        let given = time_s.clone();
         for t in &mut time_s {
             *t -= t0;
+        }
+        // Times so large that their differences vanish once made relative (1e20 s and 1e20 s +
+        // 1 s) no longer rise: refuse them with the row rather than integrate a zero-length step.
+        for i in 1..time_s.len() {
+            if time_s[i] <= time_s[i - 1] {
+                return Err(CycleError::NonIncreasingTime {
+                    file: file.to_string(),
+                    row: lines[i],
+                    value: given[i],
+                    previous: given[i - 1],
+                });
+            }
         }
         let has_grade = grade.iter().any(|&g| g != 0.0);
         Ok(Self {
@@ -350,6 +365,15 @@ mod tests {
         let e = Cycle::from_csv_str("time_s,v\n0,0\n1,1\n", "my.csv").unwrap_err();
         let m = e.to_string();
         assert!(m.contains("my.csv") && m.contains("speed_kmh"), "{m}");
+    }
+
+    #[test]
+    fn times_whose_differences_vanish_relative_to_the_first_are_refused() {
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n-1e300,0\n0,5\n1,6\n", "c.csv").unwrap_err();
+        assert!(
+            matches!(e, CycleError::NonIncreasingTime { row: 4, .. }),
+            "{e}"
+        );
     }
 
     #[test]
