@@ -83,13 +83,13 @@ pub fn build_plant(inputs: &RunnerInputs, opts: &LoopOptions) -> Result<RunnerSe
     let setup = RunnerSetup::build(inputs, tag, opts.watchdog_steps())
         .map_err(|e| LoopError::BadInput(e.to_string()))?;
     if let Some(p) = &inputs.plant_config {
-        eprintln!(
+        shm_transport::say!(
             "{}: plant configuration from {}:",
             opts.log_name,
             p.display()
         );
         for line in &setup.config_sources {
-            eprintln!("{}:   {line}", opts.log_name);
+            shm_transport::say!("{}:   {line}", opts.log_name);
         }
     }
     Ok(setup)

@@ -22,6 +22,17 @@ pub use endpoint::{
 };
 pub use wait::{choose as choose_wait, WaitChoice, WaitStrategy};
 
+/// `eprintln!` that never panics: writes one line to stderr and ignores errors, so that a
+/// closed or broken stderr (the terminal or the orchestrator gone) cannot end a run before its
+/// summary is written.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stderr(), $($arg)*);
+    }};
+}
+
 /// Errors of the shared-memory link.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {

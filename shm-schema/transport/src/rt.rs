@@ -83,11 +83,11 @@ pub fn apply_process_setup(
 ) -> Result<bool, String> {
     if let Some(core) = pin_core {
         let id = pin_to_core(core).map_err(|e| format!("--pin-core: {e}"))?;
-        eprintln!("{who}: pinned to core {id}");
+        crate::say!("{who}: pinned to core {id}");
     }
     if mlock {
         if let RtOutcome::Refused(m) = try_mlockall() {
-            eprintln!("{who}: {m}");
+            crate::say!("{who}: {m}");
         }
     }
     let Some(p) = rt_priority else {
@@ -99,7 +99,7 @@ pub fn apply_process_setup(
     match try_sched_fifo(p) {
         RtOutcome::Granted => Ok(true),
         RtOutcome::Refused(m) => {
-            eprintln!("{who}: {m}");
+            crate::say!("{who}: {m}");
             Ok(false)
         }
     }

@@ -1,7 +1,8 @@
-//! Termination requests (SIGINT, SIGTERM) as a flag the run loops poll.
+//! Termination requests (SIGINT, SIGTERM, SIGHUP) as a flag the run loops poll.
 //!
 //! The handler only stores into an atomic, which is async-signal-safe; the loops check the flag
 //! between steps and finish the run in order (summary, trace flush) instead of dying mid-write.
+//! SIGHUP (a closed terminal or session) is a termination request like the other two.
 
 use std::sync::atomic::{AtomicI32, Ordering};
 
@@ -11,9 +12,9 @@ extern "C" fn on_signal(sig: libc::c_int) {
     SIGNAL.store(sig, Ordering::SeqCst);
 }
 
-/// Installs the SIGINT and SIGTERM handlers. Call once at start-up.
+/// Installs the SIGINT, SIGTERM and SIGHUP handlers. Call once at start-up.
 pub fn install_termination_handler() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // SAFETY: the sigaction struct is zero-initialised then filled; the handler only does an
         // atomic store, which is async-signal-safe.
         unsafe {
@@ -26,7 +27,7 @@ pub fn install_termination_handler() {
     }
 }
 
-/// The signal number received (SIGINT or SIGTERM), or None.
+/// The signal number received (SIGINT, SIGTERM or SIGHUP), or None.
 #[inline]
 pub fn termination_signal() -> Option<i32> {
     match SIGNAL.load(Ordering::Relaxed) {
@@ -40,6 +41,7 @@ pub fn signal_name(sig: i32) -> &'static str {
     match sig {
         libc::SIGINT => "SIGINT",
         libc::SIGTERM => "SIGTERM",
+        libc::SIGHUP => "SIGHUP",
         libc::SIGKILL => "SIGKILL",
         _ => "signal",
     }
