@@ -11,6 +11,19 @@
 //! counts a late one. Lockstep publishes state k+1 as soon as step k is integrated and does the
 //! bookkeeping of step k (trace row, digest, histograms) while the controller works on k+1.
 //!
+//! Fault attribution in real time: the watchdog measures the controller's silence, not the
+//! plant's own stalls. It counts the time since the last good command only while the plant was
+//! waiting for one: every wait that timed out adds the time from the state's publication to
+//! the wait's deadline (not beyond: time the plant spent descheduled past its own deadline is
+//! its own), a good command resets the count, and fail-safe comes when the count reaches the
+//! watchdog (or, as in lockstep, after watchdog-many consecutive steps without a good command).
+//! A step released more than a period late (the plant was descheduled or stopped, and the wall
+//! clock jumped) is the plant's overrun: it is counted in `overruns` like any step that ends
+//! after its period, and it gives the controller its whole budget from the state's publication
+//! rather than from the missed deadline, so the loop catches up on its absolute deadlines, step
+//! by step, on commands the controller answers promptly. A wait that times out looks at the
+//! queue once more, so a command that arrived while the plant was stopped is not late.
+//!
 //! Clocks: over shared memory and in real time every step is timed (turnaround, command
 //! delivery, plant step, tick lateness). An in-process lockstep run reads no clock per step
 //! unless asked to ([`LoopOptions::measure_latency`]): its controller answers within the call,
@@ -30,7 +43,7 @@ use plant::TraceRow;
 use shm_schema::{Strategy, STEP_NS};
 use shm_transport::clock::{now_ns, set_timer_slack_ns, sleep_then_spin_until_ns};
 use shm_transport::signal::{signal_name, termination_signal};
-use shm_transport::{Received, TransportError};
+use shm_transport::{say, Received, TransportError};
 
 use crate::link::Link;
 use crate::{LoopError, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK};
@@ -155,6 +168,7 @@ pub struct ClosedLoop {
     t_start: u64,
     tick0: u64,
     last_good_ns: u64,
+    silent_ns: u64,
     last_good_step: Option<u64>,
     failsafe_since_ns: Option<u64>,
     published: Option<(u64, u64)>,
@@ -233,6 +247,7 @@ impl ClosedLoop {
             t_start: 0,
             tick0: 0,
             last_good_ns: 0,
+            silent_ns: 0,
             last_good_step: None,
             failsafe_since_ns: None,
             published: None,
@@ -288,7 +303,7 @@ impl ClosedLoop {
             return false;
         }
         if self.realtime && !set_timer_slack_ns(1) {
-            eprintln!(
+            say!(
                 "{}: PR_SET_TIMERSLACK refused; timer wake-ups may be up to 50 us late",
                 self.opts.log_name
             );
@@ -384,7 +399,14 @@ impl ClosedLoop {
         };
         let watchdog_ns = self.opts.watchdog_ms * 1_000_000;
         let wait_until = if self.realtime {
-            deadline_k + self.opts.budget_us * 1_000
+            // Released more than a period late (the plant itself stalled): the controller still
+            // gets its whole budget from the state's publication.
+            let release = if t_sent > deadline_k + STEP_NS {
+                t_sent
+            } else {
+                deadline_k
+            };
+            release + self.opts.budget_us * 1_000
         } else if self.runner.in_failsafe() {
             // Fail-safe in lockstep: the world runs at 1 ms per step while waiting.
             t_sent + STEP_NS
@@ -419,10 +441,11 @@ impl ClosedLoop {
                 if !self.runner.in_failsafe() && self.runner.rejections().total() == rejected_before
                 {
                     self.last_good_ns = t_exec;
+                    self.silent_ns = 0;
                     self.last_good_step = Some(k);
                     if was_failsafe {
                         self.failsafe_since_ns = None;
-                        eprintln!(
+                        say!(
                             "{}: good commands resumed at step {k}; fail-safe left",
                             self.opts.log_name
                         );
@@ -431,11 +454,13 @@ impl ClosedLoop {
             }
             Received::Timeout => {
                 // Lockstep: the wait itself was the watchdog. Real time: the step's budget
-                // passed; the watchdog counts wall time since the last good command (steps do
-                // not measure it while the loop catches up after an overrun).
-                if !self.runner.in_failsafe()
-                    && (!self.realtime || t_exec - self.last_good_ns >= watchdog_ns)
-                {
+                // passed; the watchdog counts the time spent waiting for the controller since
+                // the last good command, up to each wait's deadline (the plant's own stalls
+                // past it do not count against the controller).
+                if self.realtime {
+                    self.silent_ns += t_exec.min(wait_until).saturating_sub(t_sent);
+                }
+                if !self.runner.in_failsafe() && (!self.realtime || self.silent_ns >= watchdog_ns) {
                     self.runner.trip_watchdog();
                 }
                 self.runner.apply_command(None);
@@ -491,7 +516,7 @@ impl ClosedLoop {
             None => {
                 let ms = now.saturating_sub(self.last_good_ns) as f64 / 1e6;
                 self.runner.set_failsafe_detect_ms(ms);
-                eprintln!(
+                say!(
                     "{}: no good command for {ms:.1} ms (watchdog {} ms): fail-safe from step {k} (t = {:.3} s): LCSV current 0 (Pmax), motor torque 0",
                     self.opts.log_name,
                     self.opts.watchdog_ms,
@@ -553,7 +578,7 @@ impl ClosedLoop {
         let episodes = runner.failsafe_record().episodes;
         if code == EXIT_OK && episodes > 0 {
             // The cycle completed, but part of it ran without the controller: not a clean run.
-            eprintln!(
+            say!(
                 "{}: {episodes} fail-safe episode(s) during the run",
                 opts.log_name
             );
@@ -561,9 +586,11 @@ impl ClosedLoop {
         }
         info.stale_commands = stale;
         if info.overruns > 0 {
-            eprintln!(
+            say!(
                 "{}: {} step(s) overran their 1 ms period (longest run {})",
-                opts.log_name, info.overruns, info.longest_overrun_run
+                opts.log_name,
+                info.overruns,
+                info.longest_overrun_run
             );
         }
         let stats = writer
@@ -576,7 +603,7 @@ impl ClosedLoop {
                 "{} of {} trace rows dropped (the writer fell behind the real-time loop)",
                 stats.dropped, stats.offered
             );
-            eprintln!(
+            say!(
                 "{}: warning: {note}; raise --trace-decimation{}",
                 opts.log_name,
                 if opts.strict_trace {
@@ -607,7 +634,7 @@ impl ClosedLoop {
         };
         if let Some(expected) = opts.expected_strategy {
             if summary.strategy.is_some_and(|s| s != expected) {
-                eprintln!(
+                say!(
                     "{}: warning: the plant expected strategy '{expected}' but the controller ran '{}'; the summary names the controller's",
                     opts.log_name,
                     summary.strategy_name()

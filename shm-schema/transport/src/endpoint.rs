@@ -438,7 +438,18 @@ impl PlantLink {
             }
             match self.pause(&mut polls, deadline_ns)? {
                 None => {}
-                Some(Wait::Timeout) => return Ok(Received::Timeout),
+                Some(Wait::Timeout) => {
+                    // One last look: a command that arrived while this process could not look
+                    // (descheduled or stopped past the deadline) is not late.
+                    while let Some(cmd) = self.try_recv()? {
+                        if cmd.header.step < step {
+                            *stale += 1;
+                            continue;
+                        }
+                        return Ok(Received::Sample(cmd));
+                    }
+                    return Ok(Received::Timeout);
+                }
                 Some(_) => return Ok(Received::Interrupted),
             }
         }
