@@ -3,8 +3,9 @@
 //! state is answered once, the newest first when several queued up.
 //!
 //! Exits 0 when the plant goes away (its publisher is gone: the run ended, or its process died
-//! and the dead-node cleanup removed it); 2 on bad input; 1 on a transport failure; 130 on
-//! SIGINT or SIGTERM.
+//! and the dead-node cleanup removed it); 2 on bad input or a run id that a live hil-controller
+//! holds ([`shm_transport::runlock`]); 1 on a transport failure; 130 on SIGINT, SIGTERM or
+//! SIGHUP. Its messages never panic on a closed stderr.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -14,8 +15,9 @@ use clap::Parser;
 use controller::{Calibration, Controller};
 use shm_schema::{ServiceNames, Strategy, SCHEMA_VERSION};
 use shm_transport::clock::now_ns;
-use shm_transport::rt;
+use shm_transport::runlock::{self, Role};
 use shm_transport::signal::{install_termination_handler, signal_name, termination_signal};
+use shm_transport::{rt, say};
 use shm_transport::{ControllerLink, Received, WaitChoice, WaitStrategy};
 
 const EXIT_FAULT: u8 = 1;
@@ -76,7 +78,7 @@ fn main() -> ExitCode {
             } else {
                 "fault"
             };
-            eprintln!("hil-controller: {kind}: {e:#}");
+            say!("hil-controller: {kind}: {e:#}");
             ExitCode::from(code)
         }
     }
@@ -96,6 +98,11 @@ fn run(args: &Args) -> Result<u8, Failure> {
     if let Err(e) = ServiceNames::for_run(&args.run_id) {
         return Err(bad(anyhow::anyhow!("--run-id: {e}")));
     }
+    // Held until the process ends: a second controller would answer the live run's states.
+    let _lock = runlock::acquire(&args.run_id, Role::Controller).map_err(|e| match e {
+        runlock::LockError::InUse { .. } => bad(e),
+        runlock::LockError::Io { .. } => fault(e),
+    })?;
     let strategy = args.strategy;
     let cal = match &args.calibration {
         Some(dir) => Calibration::load(dir),
@@ -112,24 +119,22 @@ fn run(args: &Args) -> Result<u8, Failure> {
         .wait
         .resolve(args.realtime, args.placement.pinned_apart());
     if fifo && wait != WaitStrategy::Event {
-        eprintln!(
-            "hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling"
-        );
+        say!("hil-controller: SCHED_FIFO granted: waiting on events instead of {wait} polling");
         wait = wait.under_fifo();
     }
 
     match shm_transport::cleanup_stale_resources() {
-        Ok((cleaned, failed)) if cleaned + failed > 0 => eprintln!(
+        Ok((cleaned, failed)) if cleaned + failed > 0 => say!(
             "hil-controller: removed stale resources of {cleaned} dead node(s), {failed} could not be removed"
         ),
         Ok(_) => {}
-        Err(e) => eprintln!("hil-controller: stale-resource cleanup skipped: {e}"),
+        Err(e) => say!("hil-controller: stale-resource cleanup skipped: {e}"),
     }
     let mut link = ControllerLink::open_controller(&args.run_id, wait).map_err(fault)?;
     match link.wait_for_peer(Duration::from_millis(args.connect_timeout_ms)) {
         Ok(()) => {}
         Err(shm_transport::TransportError::Interrupted(s)) => {
-            eprintln!(
+            say!(
                 "hil-controller: {} before the plant connected",
                 signal_name(s)
             );
@@ -158,7 +163,7 @@ fn run(args: &Args) -> Result<u8, Failure> {
                 }
                 if !stalled && args.fault_stall_at_step.is_some_and(|s| k >= s) {
                     stalled = true;
-                    eprintln!(
+                    say!(
                         "hil-controller: fault injection: stalling {} ms at step {k}",
                         args.fault_stall_ms
                     );
@@ -180,7 +185,7 @@ fn run(args: &Args) -> Result<u8, Failure> {
             Received::Timeout => {
                 if link.peer_gone() {
                     let c = ctrl.counters();
-                    eprintln!(
+                    say!(
                         "hil-controller: the plant went away after step {}; {} states answered, {} skipped, {} foreign, {} non-finite",
                         last.map_or("none".to_string(), |k| k.to_string()),
                         c.updates,
@@ -193,7 +198,7 @@ fn run(args: &Args) -> Result<u8, Failure> {
             }
             Received::Interrupted => {
                 let sig = termination_signal().unwrap_or(libc::SIGTERM);
-                eprintln!(
+                say!(
                     "hil-controller: {} received after step {}",
                     signal_name(sig),
                     last.map_or("none".to_string(), |k| k.to_string())

@@ -13,6 +13,7 @@
 pub mod clock;
 mod endpoint;
 pub mod rt;
+pub mod runlock;
 pub mod signal;
 mod wait;
 

@@ -3,8 +3,14 @@
 //! one step; writes the run directory at the end, whatever the end.
 //!
 //! Exit codes: 0 the cycle completed; 1 a fault (controller lost, transport failure, fail-safe
-//! episodes, dropped trace rows with --strict-trace); 2 bad input (config, cycle or argument);
-//! 130 interrupted by SIGINT or SIGTERM (summary written).
+//! episodes, dropped trace rows with --strict-trace); 2 bad input (config, cycle or argument,
+//! or a run id that a live hil-plant holds); 130 interrupted by SIGINT, SIGTERM or SIGHUP
+//! (summary written).
+//!
+//! Nothing here panics on a closed stdout or stderr (the orchestrator or the terminal gone):
+//! progress lines and messages are written with their errors ignored, so that the summary, the
+//! digests and the trace are always written. The run id is locked for the process's lifetime
+//! ([`shm_transport::runlock`]).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -19,8 +25,9 @@ use closed_loop::{
 };
 use plant::runner::RunnerInputs;
 use shm_schema::{ServiceNames, Strategy};
-use shm_transport::rt;
+use shm_transport::runlock::{self, Role};
 use shm_transport::signal::install_termination_handler;
+use shm_transport::{rt, say};
 use shm_transport::{PlantLink, WaitChoice, WaitStrategy};
 
 /// The HIL plant server.
@@ -108,7 +115,7 @@ fn main() -> ExitCode {
             } else {
                 "fault"
             };
-            eprintln!("hil-plant: {kind}: {e}");
+            say!("hil-plant: {kind}: {e}");
             ExitCode::from(e.exit_code())
         }
     }
@@ -120,7 +127,7 @@ fn choose_wait(args: &Args, fifo: bool) -> WaitStrategy {
         args.placement.pinned_apart(),
     );
     if fifo && w != WaitStrategy::Event {
-        eprintln!("hil-plant: SCHED_FIFO granted: waiting on events instead of {w} polling");
+        say!("hil-plant: SCHED_FIFO granted: waiting on events instead of {w} polling");
         return w.under_fifo();
     }
     w
@@ -153,6 +160,11 @@ fn run(args: Args) -> Result<u8, LoopError> {
             "--watchdog-ms 0: allowed 1 or more".into(),
         ));
     }
+    // Held until the process ends: a second plant with this run id is refused at once.
+    let _lock = runlock::acquire(&args.run_id, Role::Plant).map_err(|e| match e {
+        runlock::LockError::InUse { .. } => LoopError::BadInput(e.to_string()),
+        runlock::LockError::Io { .. } => LoopError::Fault(e.to_string()),
+    })?;
     let opts = options(&args);
     let inputs = RunnerInputs {
         plant_config: args.plant_config.clone(),
@@ -170,10 +182,10 @@ fn run(args: Args) -> Result<u8, LoopError> {
     let wait = choose_wait(&args, fifo);
     match shm_transport::cleanup_stale_resources() {
         Ok((cleaned, failed)) if cleaned + failed > 0 => {
-            eprintln!("hil-plant: removed stale resources of {cleaned} dead node(s), {failed} could not be removed")
+            say!("hil-plant: removed stale resources of {cleaned} dead node(s), {failed} could not be removed")
         }
         Ok(_) => {}
-        Err(e) => eprintln!("hil-plant: stale-resource cleanup skipped: {e}"),
+        Err(e) => say!("hil-plant: stale-resource cleanup skipped: {e}"),
     }
     let link = PlantLink::open_plant(&args.run_id, wait).map_err(|e| {
         LoopError::Fault(format!(
@@ -187,8 +199,9 @@ fn run(args: Args) -> Result<u8, LoopError> {
     let stop_progress = Arc::new(AtomicBool::new(false));
     let mut reporter = None;
     if lp.connect(Duration::from_millis(args.connect_timeout_ms)) && args.progress {
-        println!("connected");
-        let _ = std::io::stdout().flush();
+        let mut out = std::io::stdout();
+        let _ = writeln!(out, "connected");
+        let _ = out.flush();
         lp = lp.with_progress(progress.clone());
         let (p, stop) = (progress.clone(), stop_progress.clone());
         reporter = Some(std::thread::spawn(move || {
@@ -207,7 +220,9 @@ fn run(args: Args) -> Result<u8, LoopError> {
         let _ = h.join();
     }
     if args.progress {
-        println!("progress {done} {total}");
+        let mut out = std::io::stdout();
+        let _ = writeln!(out, "progress {done} {total}");
+        let _ = out.flush();
     }
     let outcome = lp.finish()?;
     let s = &outcome.summary;
@@ -216,7 +231,7 @@ fn run(args: Args) -> Result<u8, LoopError> {
     } else {
         format!("{}: {}", s.exit_reason, s.exit_detail)
     };
-    eprintln!(
+    say!(
         "hil-plant: {what}; {} of {} steps in {:.3} s; summary {}",
         s.steps,
         s.total_steps,
