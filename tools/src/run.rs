@@ -2,9 +2,18 @@
 //!
 //! Over shared memory (the default) it spawns `hil-plant` and `hil-controller` (found next to
 //! this executable) as children in their own process group, waits for them to connect, shows
-//! progress, forwards SIGINT/SIGTERM to the plant (which then writes its summary and trace and
-//! stops; the controller exits when the plant is gone), reaps both and reports the plant's
-//! summary. In process, [`run_in_process`] drives the same [`closed_loop::ClosedLoop`] with the
+//! progress, forwards SIGINT/SIGTERM/SIGHUP to the plant (which then writes its summary and
+//! trace and stops; the controller exits when the plant is gone), reaps both and reports the
+//! plant's summary.
+//!
+//! The children die with `hil run`: each is spawned with `PR_SET_PDEATHSIG` = SIGTERM (the
+//! plant then writes its summary and trace as on a forwarded SIGTERM; the controller stops), so
+//! a `hil run` killed by SIGKILL leaves no process behind. The fork race (`hil run` dying
+//! between fork and prctl) is closed by checking, after prctl, that the parent is still the
+//! process that forked; otherwise the child exits at once. The death signal follows the thread
+//! that forked, so the children are spawned from `hil run`'s main thread, which lives until the
+//! end. A run id whose plant or controller is alive ([`shm_transport::runlock`]) is refused
+//! before anything is spawned, naming their pids. In process, [`run_in_process`] drives the same [`closed_loop::ClosedLoop`] with the
 //! controller behind an in-process link, so that the trace digest equals the shared-memory
 //! lockstep digest.
 
@@ -27,7 +36,7 @@ use shm_transport::WaitChoice;
 
 use crate::BadInput;
 
-/// Exit code of a child interrupted by SIGINT/SIGTERM (it wrote its summary).
+/// Exit code of a child interrupted by SIGINT/SIGTERM/SIGHUP (it wrote its summary).
 const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options of `hil run`.
@@ -229,9 +238,60 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<
     }
 }
 
+/// Makes the child get SIGTERM when this process (the thread that spawns it) dies.
+fn die_with_parent(c: &mut Command) {
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: the hook runs in the forked child before exec and calls only async-signal-safe
+    // functions (prctl, getppid, _exit); it allocates nothing.
+    unsafe {
+        c.pre_exec(move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0 as libc::c_ulong,
+                0 as libc::c_ulong,
+                0 as libc::c_ulong,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died between fork and prctl: no death signal will come; leave now.
+            if libc::getppid() != parent {
+                libc::_exit(i32::from(EXIT_INTERRUPTED));
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Refuses a run id whose plant or controller is alive, naming their pids.
+fn check_run_id_free(run_id: &str) -> anyhow::Result<()> {
+    use shm_transport::runlock::{holder, Role};
+    let live: Vec<String> = [Role::Plant, Role::Controller]
+        .into_iter()
+        .filter_map(|r| {
+            holder(run_id, r).map(|pid| {
+                format!(
+                    "{} pid {}",
+                    r.binary(),
+                    pid.map_or("unknown".to_string(), |p| p.to_string())
+                )
+            })
+        })
+        .collect();
+    if live.is_empty() {
+        return Ok(());
+    }
+    Err(anyhow::Error::new(BadInput(format!(
+        "run id '{run_id}' is in use by {}; choose another --run-id or stop that run",
+        live.join(" and ")
+    ))))
+}
+
 /// Spawns hil-plant and hil-controller for `args`, runs them to the end and reaps both.
 pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> {
     let strategy = args.strategy;
+    check_run_id_free(run_id)?;
     let plant_bin = sibling("hil-plant")?;
     let ctrl_bin = sibling("hil-controller")?;
     let realtime = args.pacing == Pacing::Realtime;
@@ -314,6 +374,7 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
         // Own process group: a terminal's Ctrl-C reaches hil run only, which forwards it in
         // order (plant first), so that the summary is always written.
         c.process_group(0);
+        die_with_parent(c);
     }
     cc.args(&args.controller_arg);
     pc.stdout(Stdio::piped()).stderr(Stdio::inherit());
