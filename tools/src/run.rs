@@ -11,8 +11,8 @@
 //! a `hil run` killed by SIGKILL leaves no process behind. The fork race (`hil run` dying
 //! between fork and prctl) is closed by checking, after prctl, that the parent is still the
 //! process that forked; otherwise the child exits at once. The death signal follows the thread
-//! that forked, so the children are spawned from `hil run`'s main thread, which lives until the
-//! end. A run id whose plant or controller is alive ([`shm_transport::runlock`]) is refused
+//! that forked: [`run_shm`] spawns the children on its calling thread and reaps them before it
+//! returns, so that thread outlives them on every path but its own death. A run id whose plant or controller is alive ([`shm_transport::runlock`]) is refused
 //! before anything is spawned, naming their pids. In process, [`run_in_process`] drives the same [`closed_loop::ClosedLoop`] with the
 //! controller behind an in-process link, so that the trace digest equals the shared-memory
 //! lockstep digest.

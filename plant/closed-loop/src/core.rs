@@ -13,9 +13,9 @@
 //!
 //! Fault attribution in real time: the watchdog measures the controller's silence, not the
 //! plant's own stalls. It counts the time since the last good command only while the plant was
-//! waiting for one: every wait that timed out adds the time from the state's publication to
-//! the wait's deadline (not beyond: time the plant spent descheduled past its own deadline is
-//! its own), a good command resets the count, and fail-safe comes when the count reaches the
+//! waiting for one: every wait that timed out adds the time from the state's publication to the
+//! end of the wait (time the plant spent descheduled before publishing, or catching up, is its
+//! own), a good command resets the count, and fail-safe comes when the count reaches the
 //! watchdog (or, as in lockstep, after watchdog-many consecutive steps without a good command).
 //! A step released more than a period late (the plant was descheduled or stopped, and the wall
 //! clock jumped) is the plant's overrun: it is counted in `overruns` like any step that ends
@@ -455,10 +455,10 @@ impl ClosedLoop {
             Received::Timeout => {
                 // Lockstep: the wait itself was the watchdog. Real time: the step's budget
                 // passed; the watchdog counts the time spent waiting for the controller since
-                // the last good command, up to each wait's deadline (the plant's own stalls
-                // past it do not count against the controller).
+                // the last good command (the plant's own stalls outside the waits do not count
+                // against the controller).
                 if self.realtime {
-                    self.silent_ns += t_exec.min(wait_until).saturating_sub(t_sent);
+                    self.silent_ns += t_exec.saturating_sub(t_sent);
                 }
                 if !self.runner.in_failsafe() && (!self.realtime || self.silent_ns >= watchdog_ns) {
                     self.runner.trip_watchdog();
