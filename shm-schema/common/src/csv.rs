@@ -9,6 +9,11 @@
 //! any number of fields (each loader says how many it needs, see [`CsvError::FieldCount`]).
 //! A number is what `str::parse::<f64>` accepts, so `NaN` and `inf` parse and
 //! [`CsvText::finite`] rejects them where only finite numbers make sense.
+//!
+//! Files from spreadsheets and other tools: a UTF-8 byte-order mark at the start is skipped,
+//! and lines may end in CRLF. A header that names a column twice is refused
+//! ([`CsvError::DuplicateColumn`]); a data row with more fields than the header is refused by
+//! the loaders that need one field per column ([`CsvError::ExtraField`]).
 
 use std::path::Path;
 
@@ -62,6 +67,34 @@ pub enum CsvError {
         /// Fields found.
         found: usize,
         /// Fields needed (those of the header).
+        expected: usize,
+    },
+    /// The header names a column twice.
+    #[error("{file}: row {row} (header): column `{column}` appears twice (columns {first} and {second}); each column name must be unique")]
+    DuplicateColumn {
+        /// File name.
+        file: String,
+        /// 1-based line number of the header.
+        row: usize,
+        /// The repeated name.
+        column: String,
+        /// 1-based position of its first appearance.
+        first: usize,
+        /// 1-based position of its second appearance.
+        second: usize,
+    },
+    /// A data row has more fields than the header has columns.
+    #[error("{file}: row {row}, column {column}: extra field `{value}`; the header has {expected} columns")]
+    ExtraField {
+        /// File name.
+        file: String,
+        /// 1-based line number.
+        row: usize,
+        /// 1-based position of the first field past the header.
+        column: usize,
+        /// Its text.
+        value: String,
+        /// Columns in the header.
         expected: usize,
     },
     /// A field is not a number.
@@ -154,6 +187,21 @@ impl CsvText {
         let header = lines.next().ok_or_else(|| CsvError::NoHeader {
             file: file.to_string(),
         })??;
+        let names = header.fields();
+        for (j, name) in names.iter().enumerate() {
+            if name.is_empty() {
+                continue;
+            }
+            if let Some(i) = names[..j].iter().position(|n| n == name) {
+                return Err(CsvError::DuplicateColumn {
+                    file: file.to_string(),
+                    row: header.line,
+                    column: name.clone(),
+                    first: i + 1,
+                    second: j + 1,
+                });
+            }
+        }
         Ok(Self {
             file: file.to_string(),
             header,
@@ -223,6 +271,21 @@ impl CsvText {
         }
     }
 
+    /// Refuses a row with more fields than the header, naming the first extra one.
+    pub fn no_extra_field(&self, row: &Row) -> Result<(), CsvError> {
+        let n = self.header.len();
+        if row.len() > n {
+            return Err(CsvError::ExtraField {
+                file: self.file.clone(),
+                row: row.line,
+                column: n + 1,
+                value: row.get(n).to_string(),
+                expected: n,
+            });
+        }
+        Ok(())
+    }
+
     /// The named columns as finite numbers, one vector per name, in the order asked. Every data
     /// row must have as many fields as the header.
     pub fn columns(&self, names: &[&str]) -> Result<Vec<Vec<f64>>, CsvError> {
@@ -232,6 +295,7 @@ impl CsvText {
             .collect::<Result<Vec<_>, _>>()?;
         let mut out = vec![Vec::with_capacity(self.rows.len()); names.len()];
         for row in &self.rows {
+            self.no_extra_field(row)?;
             if row.len() != self.header.len() {
                 return Err(CsvError::FieldCount {
                     file: self.file.clone(),
@@ -252,6 +316,7 @@ impl CsvText {
 /// and blank lines skipped, fields trimmed, quotes plain): for files too large to hold as
 /// [`CsvText`]. `file` names the text in errors.
 pub fn rows<'a>(text: &'a str, file: &'a str) -> Rows<'a> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     Rows {
         reader: ::csv::ReaderBuilder::new()
             .has_headers(false)
@@ -375,14 +440,58 @@ mod tests {
             e.to_string(),
             "x.csv: row 2 (header) has no column `speed`; found: t,v"
         );
-        let c = CsvText::parse("t,v\n0,1,2\n", "x.csv").unwrap();
+        let c = CsvText::parse("t,v\n0,1\n1\n", "x.csv").unwrap();
         let e = c.columns(&["t"]).unwrap_err();
-        assert_eq!(e.to_string(), "x.csv: row 2: 3 fields, the header has 2");
+        assert_eq!(e.to_string(), "x.csv: row 3: 1 fields, the header has 2");
+        let c = CsvText::parse("t,v\n0,1,2\n", "x.csv").unwrap();
         let e = c.number(&c.rows()[0], 5).unwrap_err();
         assert!(
             matches!(e, CsvError::NotANumber { ref column, .. } if column == "6"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_byte_order_mark_and_crlf_line_ends_are_accepted() {
+        let text = "\u{feff}time_s,speed_kmh\r\n# note\r\n\r\n0,0\r\n1,2.5\r\n";
+        let c = CsvText::parse(text, "bom.csv").unwrap();
+        assert_eq!(c.header().fields(), ["time_s", "speed_kmh"]);
+        assert_eq!(c.header().line(), 1);
+        let lines: Vec<usize> = c.rows().iter().map(Row::line).collect();
+        assert_eq!(lines, [4, 5]);
+        let cols = c.columns(&["time_s", "speed_kmh"]).unwrap();
+        assert_eq!(cols, [vec![0.0, 1.0], vec![0.0, 2.5]]);
+    }
+
+    #[test]
+    fn an_extra_field_is_refused_with_file_row_and_column() {
+        let c = CsvText::parse("t,v\n0,1\n1,2,7\n", "x.csv").unwrap();
+        let e = c.columns(&["t", "v"]).unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::ExtraField {
+                file: "x.csv".into(),
+                row: 3,
+                column: 3,
+                value: "7".into(),
+                expected: 2
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "x.csv: row 3, column 3: extra field `7`; the header has 2 columns"
+        );
+    }
+
+    #[test]
+    fn a_duplicated_column_name_is_refused_with_file_row_and_column() {
+        let e = CsvText::parse("# c\r\ntime_s,speed_kmh,time_s\n0,0,0\n", "d.csv").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "d.csv: row 2 (header): column `time_s` appears twice (columns 1 and 3); each column name must be unique"
+        );
+        // Empty header cells are not names.
+        assert!(CsvText::parse("a,,\n1,2,3\n", "e.csv").is_ok());
     }
 
     #[test]
