@@ -13,6 +13,14 @@ const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
 /// Name that selects the built-in FTP-72 cycle in [`Cycle::resolve`].
 pub const FTP72_NAME: &str = "ftp72";
 
+/// Longest cycle accepted, s of simulated time (24 h). A row whose time lies further than this
+/// from the first row is refused while loading, before anything is sized by the cycle's length
+/// (a run reserves one digest per simulated second and counts steps in `u64`).
+pub const MAX_CYCLE_S: f64 = 86_400.0;
+
+/// Shortest cycle accepted, s: one 1 ms step (a shorter one would "complete" with no step).
+pub const MIN_CYCLE_S: f64 = shm_schema::STEP_S;
+
 use hil_common::csv::{CsvError, CsvText};
 use hil_common::table;
 use hil_common::units::KMH_PER_MPS;
@@ -69,6 +77,30 @@ pub enum CycleError {
     /// a number (both name the row, and the latter the column and the text found).
     #[error(transparent)]
     Csv(CsvError),
+    /// The cycle is longer than [`MAX_CYCLE_S`].
+    #[error("{file}: row {row}, column `time_s`: {value} s from the first row exceeds the longest cycle accepted, {limit} s (24 h)")]
+    TooLong {
+        /// File name.
+        file: String,
+        /// 1-based line number of the first row past the limit.
+        row: usize,
+        /// Time of that row from the first row, s.
+        value: f64,
+        /// The limit, s.
+        limit: f64,
+    },
+    /// The cycle lasts less than one step.
+    #[error(
+        "{file}: the cycle lasts {duration} s, less than one step ({min} s); nothing would run"
+    )]
+    ShorterThanAStep {
+        /// File name.
+        file: String,
+        /// Duration found, s.
+        duration: f64,
+        /// One step, s.
+        min: f64,
+    },
     /// Fewer than two data rows.
     #[error("{file}: {rows} data rows; a cycle needs at least 2")]
     TooShort {
@@ -87,6 +119,8 @@ pub struct Cycle {
     speed_mps: Vec<f64>,
     grade: Vec<f64>,
     has_grade: bool,
+    /// 1-based line of each breakpoint in its file (0 where a slice interpolated it).
+    lines: Vec<usize>,
 }
 
 impl Cycle {
@@ -144,8 +178,10 @@ impl Cycle {
         let mut time_s = Vec::new();
         let mut speed_mps = Vec::new();
         let mut grade = Vec::new();
+        let mut lines = Vec::new();
         for r in csv.rows() {
             let row = r.line();
+            csv.no_extra_field(r).map_err(CycleError::Csv)?;
             if r.len() < header.len() {
                 return Err(CycleError::Csv(CsvError::FieldCount {
                     file: file.to_string(),
@@ -173,6 +209,17 @@ impl Cycle {
                         row,
                         value: t,
                         previous: prev,
+                    });
+                }
+            }
+            if let Some(&first) = time_s.first() {
+                let from_first: f64 = t - first;
+                if from_first > MAX_CYCLE_S {
+                    return Err(CycleError::TooLong {
+                        file: file.to_string(),
+                        row,
+                        value: from_first,
+                        limit: MAX_CYCLE_S,
                     });
                 }
             }
@@ -204,11 +251,20 @@ impl Cycle {
             time_s.push(t);
             speed_mps.push(v / KMH_PER_MPS);
             grade.push(g);
+            lines.push(row);
         }
         if time_s.len() < 2 {
             return Err(CycleError::TooShort {
                 file: file.to_string(),
                 rows: time_s.len(),
+            });
+        }
+        let duration = time_s[time_s.len() - 1] - time_s[0];
+        if duration < MIN_CYCLE_S {
+            return Err(CycleError::ShorterThanAStep {
+                file: file.to_string(),
+                duration,
+                min: MIN_CYCLE_S,
             });
         }
         // Time is relative to the first row.
@@ -223,6 +279,7 @@ impl Cycle {
             speed_mps,
             grade,
             has_grade,
+            lines,
         })
     }
 
@@ -244,6 +301,41 @@ impl Cycle {
     /// Breakpoint speeds, m/s.
     pub fn speed_mps(&self) -> &[f64] {
         &self.speed_mps
+    }
+
+    /// Breakpoint grades, rise over run.
+    pub fn grade(&self) -> &[f64] {
+        &self.grade
+    }
+
+    /// The first breakpoint whose |grade| exceeds `max_grade` (rise over run): its 1-based line
+    /// in the cycle file (0 for a point a slice interpolated) and its grade.
+    pub fn first_grade_beyond(&self, max_grade: f64) -> Option<(usize, f64)> {
+        self.grade
+            .iter()
+            .position(|g| g.abs() > max_grade)
+            .map(|i| (self.lines.get(i).copied().unwrap_or(0), self.grade[i]))
+    }
+
+    /// Lowest and highest target speed over [a, b] (clamped to the cycle, the target held
+    /// beyond its ends), m/s. The target is linear between breakpoints, so the extremes lie at
+    /// the ends of the window or at a breakpoint inside it. `hint` is a segment at or before
+    /// `a` (kept by a forward-running caller, which then pays O(breakpoints in the window)).
+    /// No allocation.
+    #[inline]
+    pub fn speed_range_mps_from(&self, hint: &mut usize, a: f64, b: f64) -> (f64, f64) {
+        let va = self.speed_at_mps_from(hint, a);
+        let vb = self.speed_at_mps(b);
+        let (mut lo, mut hi) = (va.min(vb), va.max(vb));
+        let mut j = *hint;
+        while j < self.time_s.len() && self.time_s[j] < b {
+            if self.time_s[j] > a {
+                lo = lo.min(self.speed_mps[j]);
+                hi = hi.max(self.speed_mps[j]);
+            }
+            j += 1;
+        }
+        (lo, hi)
     }
 
     #[inline]
@@ -304,17 +396,20 @@ impl Cycle {
         let mut time_s = vec![0.0];
         let mut speed_mps = vec![self.speed_at_mps(a)];
         let mut grade = vec![self.grade_at(a)];
+        let mut lines = vec![0];
         for i in 0..self.time_s.len() {
             let t = self.time_s[i];
             if t > a && t < b {
                 time_s.push(t - a);
                 speed_mps.push(self.speed_mps[i]);
                 grade.push(self.grade[i]);
+                lines.push(self.lines.get(i).copied().unwrap_or(0));
             }
         }
         time_s.push(b - a);
         speed_mps.push(self.speed_at_mps(b));
         grade.push(self.grade_at(b));
+        lines.push(0);
         let has_grade = grade.iter().any(|&g| g != 0.0);
         Cycle {
             name: format!("{} [{a} s..{b} s]", self.name),
@@ -322,6 +417,7 @@ impl Cycle {
             speed_mps,
             grade,
             has_grade,
+            lines,
         }
     }
 }
@@ -388,6 +484,53 @@ mod tests {
             Cycle::from_csv_str("time_s,speed_kmh,grade_pct\n0,0,2\n10,36,4\n", "g.csv").unwrap();
         assert!((c.grade_at(5.0) - 0.03).abs() < 1e-12);
         assert!((c.speed_at_mps(5.0) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_cycle_past_24_h_is_refused_at_its_row_with_the_limit() {
+        let e =
+            Cycle::from_csv_str("time_s,speed_kmh\n0,0\n10,5\n1e13,0\n", "long.csv").unwrap_err();
+        assert!(matches!(e, CycleError::TooLong { row: 4, .. }), "{e}");
+        let m = e.to_string();
+        assert!(m.contains("long.csv") && m.contains("86400"), "{m}");
+        // Relative to the first row: a cycle starting late is judged by its length.
+        assert!(Cycle::from_csv_str("time_s,speed_kmh\n1e6,0\n1.00001e6,5\n", "c.csv").is_ok());
+        assert!(Cycle::from_csv_str("time_s,speed_kmh\n0,0\n86400,0\n", "c.csv").is_ok());
+    }
+
+    #[test]
+    fn a_cycle_shorter_than_one_step_is_refused() {
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n0.0004,0\n", "short.csv").unwrap_err();
+        assert!(matches!(e, CycleError::ShorterThanAStep { .. }), "{e}");
+        assert!(e.to_string().contains("0.001"), "{e}");
+    }
+
+    #[test]
+    fn an_extra_field_in_a_cycle_row_is_refused() {
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n0,0\n1,5,9\n", "x.csv").unwrap_err();
+        assert!(
+            e.to_string().contains("row 3, column 3: extra field `9`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_grade_check_names_the_line_and_the_speed_range_spans_the_window() {
+        let c = Cycle::from_csv_str(
+            "time_s,speed_kmh,grade_pct\n# c\n0,0,0\n10,36,40\n20,0,0\n",
+            "g.csv",
+        )
+        .unwrap();
+        assert_eq!(c.first_grade_beyond(0.30), Some((4, 0.40)));
+        assert_eq!(c.first_grade_beyond(0.50), None);
+        let mut hint = 0;
+        let (lo, hi) = c.speed_range_mps_from(&mut hint, 9.0, 11.0);
+        assert!(
+            (lo - 9.0).abs() < 1e-12 && (hi - 10.0).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = c.speed_range_mps_from(&mut hint, 19.0, 21.0);
+        assert!(lo.abs() < 1e-12 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
     }
 
     #[test]

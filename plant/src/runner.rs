@@ -33,6 +33,13 @@ use crate::Plant;
 /// Steps per simulated second, for the per-second digests.
 const STEPS_PER_SECOND: u64 = 1_000;
 
+/// EPA speed tolerance, m/s: 2 mph (40 CFR 86.115-78(b)(1) [R]; 1 mph = 0.44704 m/s exactly).
+pub const EPA_BAND_SPEED_MPS: f64 = 2.0 * 0.447_04;
+
+/// EPA time tolerance, s: the speed may match any target within +-1 s (40 CFR 86.115-78(b)(1)
+/// [R]).
+pub const EPA_BAND_TIME_S: f64 = 1.0;
+
 /// The built-in runner configuration (`plant/config/runner.toml`).
 pub const RUNNER_TOML: &str = include_str!("../config/runner.toml");
 
@@ -199,6 +206,16 @@ pub struct PlantRunner {
     second: Xxh3,
     second_digests: Vec<u64>,
     row_pending: bool,
+    tracking: Tracking,
+}
+
+/// Speed-tracking books: the largest speed error and the steps outside EPA's band.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tracking {
+    error_max_kmh: f64,
+    out_of_band_steps: u64,
+    /// Cycle segment at the start of the last band window (search hint).
+    hint: usize,
 }
 
 impl PlantRunner {
@@ -221,6 +238,7 @@ impl PlantRunner {
             second: Xxh3::new(),
             second_digests: Vec::with_capacity((total / STEPS_PER_SECOND + 2) as usize),
             row_pending: false,
+            tracking: Tracking::default(),
         }
     }
 
@@ -403,6 +421,7 @@ impl PlantRunner {
     pub fn record_step(&mut self) -> TraceRow {
         self.row_pending = false;
         let row = self.plant.trace_row();
+        self.book_tracking(&row);
         row.hash_into(&mut self.second);
         if self.plant.step_index().is_multiple_of(STEPS_PER_SECOND) {
             let d = self.second.digest();
@@ -411,6 +430,39 @@ impl PlantRunner {
             self.second.reset();
         }
         row
+    }
+
+    /// Speed error and EPA band for the row just recorded: out of band when the actual speed
+    /// is more than 2 mph away from every target speed within +-1 s. The target is piecewise
+    /// linear, so the targets in the window fill [min, max] of the window's ends and inner
+    /// breakpoints. No allocation.
+    #[inline]
+    fn book_tracking(&mut self, row: &TraceRow) {
+        let tr = &mut self.tracking;
+        let err = (row.target_speed_kmh - row.vehicle_speed_kmh).abs();
+        if err > tr.error_max_kmh {
+            tr.error_max_kmh = err;
+        }
+        let t = row.time_s;
+        let (lo, hi) = self.plant.cycle().speed_range_mps_from(
+            &mut tr.hint,
+            t - EPA_BAND_TIME_S,
+            t + EPA_BAND_TIME_S,
+        );
+        let v = self.plant.vehicle_speed_mps();
+        if v < lo - EPA_BAND_SPEED_MPS || v > hi + EPA_BAND_SPEED_MPS {
+            tr.out_of_band_steps += 1;
+        }
+    }
+
+    /// Largest |target - actual| speed so far, km/h.
+    pub fn speed_error_max_kmh(&self) -> f64 {
+        self.tracking.error_max_kmh
+    }
+
+    /// Time outside EPA's speed band so far, s.
+    pub fn out_of_band_s(&self) -> f64 {
+        self.tracking.out_of_band_steps as f64 * STEP_S
     }
 
     /// The run digest, hex: xxh3-128 over the sequence of per-second digests (each an xxh3-64
@@ -529,6 +581,8 @@ impl PlantRunner {
             trace_rows_written: info.trace_rows_written,
             trace_rows_dropped: info.trace_rows_dropped,
             soc_correction_g,
+            speed_error_max_kmh: self.speed_error_max_kmh(),
+            out_of_band_s: self.out_of_band_s(),
         }
     }
 }
@@ -568,6 +622,20 @@ pub enum SetupError {
     /// Slice flags.
     #[error("{0}")]
     Slice(String),
+    /// The cycle asks for a grade the vehicle cannot climb or hold.
+    #[error("{file}: row {row}, column `grade_pct`: {grade_pct} % is steeper than the vehicle can climb or hold; allowed: |grade| <= {max_grade_pct} % (vehicle.max_grade_pct in {config})")]
+    Grade {
+        /// Cycle file.
+        file: String,
+        /// 1-based line of the row.
+        row: usize,
+        /// Grade found, %.
+        grade_pct: f64,
+        /// The configured limit, %.
+        max_grade_pct: f64,
+        /// Where the limit comes from.
+        config: String,
+    },
 }
 
 /// Where a run's inputs come from.
@@ -624,6 +692,12 @@ pub fn slice_bounds(
             "slice t0 = {t0} s, t1 = {t1} s: allowed 0 <= t0 < t1 <= {cycle_s} s (the cycle's duration)"
         )));
     }
+    if t1.min(cycle_s) - t0 < crate::cycle::MIN_CYCLE_S {
+        return Err(SetupError::Slice(format!(
+            "slice t0 = {t0} s, t1 = {t1} s: shorter than one step ({} s); nothing would run",
+            crate::cycle::MIN_CYCLE_S
+        )));
+    }
     Ok((t0, t1.min(cycle_s)))
 }
 
@@ -643,6 +717,19 @@ impl RunnerSetup {
             None => RunnerConfig::builtin()?,
         };
         let full = crate::cycle::Cycle::resolve(&inputs.cycle)?;
+        let max_grade_pct = cfg.plant.vehicle.max_grade_pct;
+        if let Some((row, g)) = full.first_grade_beyond(max_grade_pct / 100.0) {
+            return Err(SetupError::Grade {
+                file: full.name().to_string(),
+                row,
+                grade_pct: g * 100.0,
+                max_grade_pct,
+                config: match &inputs.plant_config {
+                    Some(p) => p.display().to_string(),
+                    None => "plant/config/plant.toml (built-in)".to_string(),
+                },
+            });
+        }
         let (t0_s, t1_s) = slice_bounds(
             inputs.t0_s,
             inputs.t1_s,

@@ -368,6 +368,13 @@ pub struct RunSummary {
     pub trace_rows_dropped: u64,
     /// SOC correction applied, g.
     pub soc_correction_g: f64,
+    /// Largest |target - actual| vehicle speed over the run, km/h.
+    #[serde(default)]
+    pub speed_error_max_kmh: f64,
+    /// Time the vehicle spent outside EPA's speed band (+-2 mph of every target speed within
+    /// +-1 s), s: greater than 0 when the vehicle could not follow the cycle.
+    #[serde(default)]
+    pub out_of_band_s: f64,
 }
 
 impl RunSummary {

@@ -39,6 +39,8 @@ pub struct VehicleParams {
     pub wheel_inertia_kgm2: f64,
     /// Largest friction brake torque, summed over the wheels, N m.
     pub max_friction_brake_torque_nm: f64,
+    /// Steepest road grade a cycle may ask for, up or down, % (rise over run x 100).
+    pub max_grade_pct: f64,
 }
 
 impl VehicleParams {
@@ -61,7 +63,8 @@ impl VehicleParams {
         c.non_negative(
             "max_friction_brake_torque_nm",
             self.max_friction_brake_torque_nm,
-        )
+        )?;
+        c.within("max_grade_pct", self.max_grade_pct, 0.0, 100.0)
     }
 
     /// Vehicle inertia reflected to the transmission output shaft, kg m^2.

@@ -60,6 +60,10 @@ pub struct Args {
     /// Exit 1 when trace rows were dropped (a real-time writer that fell behind).
     #[arg(long)]
     pub strict_trace: bool,
+    /// Exit 1 when the vehicle could not follow the cycle (time outside EPA's +-2 mph / +-1 s
+    /// band; the summary's out_of_band_s).
+    #[arg(long)]
+    pub strict_following: bool,
     /// Run directory (default runs/<run-id>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -261,6 +265,9 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     if args.strict_trace {
         pc.arg("--strict-trace");
     }
+    if args.strict_following {
+        pc.arg("--strict-following");
+    }
     pc.args(["--trace-channel-rows", &args.trace_channel_rows.to_string()])
         .args([
             "--trace-writer-delay-us",
@@ -448,12 +455,30 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     })
 }
 
+/// The loop options of an in-process run (and, for their range check, of a shared-memory one:
+/// hil-plant gets the same values as flags).
+fn loop_options(args: &Args, run_id: &str, out: &Path) -> LoopOptions {
+    LoopOptions {
+        pacing: args.pacing,
+        out: Some(out.to_path_buf()),
+        trace_decimation: args.trace_decimation,
+        strict_trace: args.strict_trace,
+        strict_following: args.strict_following,
+        trace_channel_rows: args.trace_channel_rows,
+        trace_writer_delay_us: args.trace_writer_delay_us,
+        watchdog_ms: args.watchdog_ms,
+        log_name: "hil run".into(),
+        ..LoopOptions::new(run_id, &args.cycle)
+    }
+}
+
 /// Refuses, before any work, what the options cannot honour together.
 fn check_args(args: &Args) -> anyhow::Result<()> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
-    if args.watchdog_ms == 0 {
-        return bad("--watchdog-ms 0: allowed 1 or more".into());
-    }
+    loop_options(args, "check", Path::new(""))
+        .validate()
+        .map_err(loop_error)?;
+    closed_loop::validate_slice(args.t0, args.t1, args.duration).map_err(loop_error)?;
     if args.transport == Transport::InProcess {
         let shm_only = [
             ("--wait", args.wait != WaitChoice::Auto),
@@ -545,17 +570,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 inputs: args.inputs(),
                 calibration: args.calibration.clone(),
                 strategy: args.strategy,
-                options: LoopOptions {
-                    pacing: args.pacing,
-                    out: Some(out.clone()),
-                    trace_decimation: args.trace_decimation,
-                    strict_trace: args.strict_trace,
-                    trace_channel_rows: args.trace_channel_rows,
-                    trace_writer_delay_us: args.trace_writer_delay_us,
-                    watchdog_ms: args.watchdog_ms,
-                    log_name: "hil run".into(),
-                    ..LoopOptions::new(&run_id, &args.cycle)
-                },
+                options: loop_options(&args, &run_id, &out),
             };
             let r = run_in_process(&spec, true)?;
             (Some(r.summary), r.code, Vec::new())

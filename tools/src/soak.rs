@@ -348,6 +348,7 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         runner_config: None,
         json: false,
         strict_trace: false,
+        strict_following: false,
         controller_arg: Vec::new(),
         trace_channel_rows: plant::output::TRACE_CHANNEL_ROWS,
         trace_writer_delay_us: 0,

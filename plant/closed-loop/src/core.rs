@@ -71,6 +71,66 @@ pub struct LoopOptions {
     pub measure_latency: bool,
     /// Name in front of the loop's messages on stderr.
     pub log_name: String,
+    /// How long [`ClosedLoop::step`] waits for the controller to connect, ms.
+    pub connect_timeout_ms: u64,
+    /// A completed run whose vehicle left EPA's speed band (`out_of_band_s > 0`) exits with the
+    /// fault code.
+    pub strict_following: bool,
+}
+
+/// Range of `--watchdog-ms`, ms (up to a minute).
+pub const WATCHDOG_MS: std::ops::RangeInclusive<u64> = 1..=60_000;
+/// Range of `--failsafe-hold-ms`, ms (up to an hour).
+pub const FAILSAFE_HOLD_MS: std::ops::RangeInclusive<u64> = 1..=3_600_000;
+/// Range of `--budget-us`, us (up to a second).
+pub const BUDGET_US: std::ops::RangeInclusive<u64> = 1..=1_000_000;
+/// Range of `--final-spin-us`, us (at most one step).
+pub const FINAL_SPIN_US: std::ops::RangeInclusive<u64> = 0..=1_000;
+/// Range of `--connect-timeout-ms`, ms (up to ten minutes).
+pub const CONNECT_TIMEOUT_MS: std::ops::RangeInclusive<u64> = 1..=600_000;
+/// Range of `--trace-channel-rows` (up to 4 Mi rows, about 1 GB of queued rows).
+pub const TRACE_CHANNEL_ROWS: std::ops::RangeInclusive<usize> = 1..=(1 << 22);
+/// Range of `--trace-writer-delay-us`, us (up to a second).
+pub const TRACE_WRITER_DELAY_US: std::ops::RangeInclusive<u64> = 0..=1_000_000;
+/// Range of `--trace-decimation` (0 = no trace; at most one row per day of 1 ms steps).
+pub const TRACE_DECIMATION: std::ops::RangeInclusive<u64> = 0..=86_400_000;
+
+fn in_range<T: PartialOrd + std::fmt::Display>(
+    flag: &str,
+    v: T,
+    range: &std::ops::RangeInclusive<T>,
+    unit: &str,
+) -> Result<(), LoopError> {
+    if range.contains(&v) {
+        Ok(())
+    } else {
+        Err(LoopError::BadInput(format!(
+            "{flag} {v}: allowed {}..={}{unit}",
+            range.start(),
+            range.end()
+        )))
+    }
+}
+
+/// Checks the slice flags (`--t0`, `--t1`, `--duration`) before any arithmetic: each finite,
+/// not negative and within the longest cycle accepted ([`plant::cycle::MAX_CYCLE_S`]). Whether
+/// the slice fits the cycle is checked once the cycle is loaded.
+pub fn validate_slice(
+    t0: Option<f64>,
+    t1: Option<f64>,
+    duration: Option<f64>,
+) -> Result<(), LoopError> {
+    let max = plant::cycle::MAX_CYCLE_S;
+    for (flag, v) in [("--t0", t0), ("--t1", t1), ("--duration", duration)] {
+        if let Some(v) = v {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(LoopError::BadInput(format!(
+                    "{flag} {v:?}: allowed 0..={max} s (the longest cycle accepted, 24 h)"
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 impl LoopOptions {
@@ -92,12 +152,55 @@ impl LoopOptions {
             expected_strategy: None,
             measure_latency: false,
             log_name: "hil".to_string(),
+            connect_timeout_ms: 15_000,
+            strict_following: false,
         }
+    }
+
+    /// Refuses, before any arithmetic on them, options out of their documented ranges
+    /// ([`WATCHDOG_MS`], [`FAILSAFE_HOLD_MS`], [`BUDGET_US`], [`FINAL_SPIN_US`],
+    /// [`CONNECT_TIMEOUT_MS`], [`TRACE_CHANNEL_ROWS`], [`TRACE_WRITER_DELAY_US`],
+    /// [`TRACE_DECIMATION`]). The one check for `hil run`, `hil-plant` and every loop built by
+    /// [`crate::build_plant`]; the message names the flag, the value and the range.
+    pub fn validate(&self) -> Result<(), LoopError> {
+        in_range("--watchdog-ms", self.watchdog_ms, &WATCHDOG_MS, " ms")?;
+        in_range(
+            "--failsafe-hold-ms",
+            self.failsafe_hold_ms,
+            &FAILSAFE_HOLD_MS,
+            " ms",
+        )?;
+        in_range("--budget-us", self.budget_us, &BUDGET_US, " us")?;
+        in_range("--final-spin-us", self.final_spin_us, &FINAL_SPIN_US, " us")?;
+        in_range(
+            "--connect-timeout-ms",
+            self.connect_timeout_ms,
+            &CONNECT_TIMEOUT_MS,
+            " ms",
+        )?;
+        in_range(
+            "--trace-channel-rows",
+            self.trace_channel_rows,
+            &TRACE_CHANNEL_ROWS,
+            " rows",
+        )?;
+        in_range(
+            "--trace-writer-delay-us",
+            self.trace_writer_delay_us,
+            &TRACE_WRITER_DELAY_US,
+            " us",
+        )?;
+        in_range(
+            "--trace-decimation",
+            self.trace_decimation,
+            &TRACE_DECIMATION,
+            "",
+        )
     }
 
     /// Consecutive steps without a good command before fail-safe.
     pub fn watchdog_steps(&self) -> u64 {
-        (self.watchdog_ms * 1_000_000 / STEP_NS).max(1)
+        (self.watchdog_ms.saturating_mul(1_000_000) / STEP_NS).max(1)
     }
 }
 
@@ -108,7 +211,8 @@ pub struct LoopOutcome {
     pub summary: RunSummary,
     /// xxh3-64 of each simulated second's trace rows.
     pub second_digests: Vec<u64>,
-    /// Process exit code: 0 clean, 1 fault (or dropped rows under `strict_trace`), 130 signal.
+    /// Process exit code: 0 clean, 1 fault (or dropped rows under `strict_trace`, or a vehicle
+    /// out of EPA's band under `strict_following`), 130 signal.
     pub code: u8,
 }
 
@@ -167,6 +271,7 @@ impl ClosedLoop {
     /// A loop over `setup` (plant runner and SOC correction) and `link`, with `opts`. Creates the
     /// run directory and starts the trace writer when `opts.out` is set.
     pub fn new(setup: RunnerSetup, link: Link, opts: LoopOptions) -> Result<Self, LoopError> {
+        opts.validate()?;
         let RunnerSetup {
             runner,
             soc,
@@ -328,7 +433,7 @@ impl ClosedLoop {
     /// Runs step k; returns its trace row, or None once the run has ended (slice done, signal,
     /// fault). Never allocates, locks or prints on the nominal path.
     pub fn step(&mut self) -> Option<TraceRow> {
-        if !self.started && !self.connect(Duration::from_secs(15)) {
+        if !self.started && !self.connect(Duration::from_millis(self.opts.connect_timeout_ms)) {
             return None;
         }
         loop {
@@ -362,9 +467,11 @@ impl ClosedLoop {
             Some((step, t)) if step == k => t,
             _ => {
                 if self.realtime {
-                    sleep_then_spin_until_ns(deadline_k, self.opts.final_spin_us * 1_000, || {
-                        termination_signal().is_some()
-                    });
+                    sleep_then_spin_until_ns(
+                        deadline_k,
+                        self.opts.final_spin_us.saturating_mul(1_000),
+                        || termination_signal().is_some(),
+                    );
                     self.hists
                         .tick_lateness
                         .record(now_ns().saturating_sub(deadline_k));
@@ -382,14 +489,14 @@ impl ClosedLoop {
                 }
             }
         };
-        let watchdog_ns = self.opts.watchdog_ms * 1_000_000;
+        let watchdog_ns = self.opts.watchdog_ms.saturating_mul(1_000_000);
         let wait_until = if self.realtime {
-            deadline_k + self.opts.budget_us * 1_000
+            deadline_k.saturating_add(self.opts.budget_us.saturating_mul(1_000))
         } else if self.runner.in_failsafe() {
             // Fail-safe in lockstep: the world runs at 1 ms per step while waiting.
             t_sent + STEP_NS
         } else {
-            t_sent + watchdog_ns
+            t_sent.saturating_add(watchdog_ns)
         };
         let received = match self.link.receive_command(k, wait_until, &mut self.stale) {
             Ok(r) => r,
@@ -503,7 +610,7 @@ impl ClosedLoop {
         };
         let gone = k.is_multiple_of(PEER_CHECK_STEPS) && self.link.peer_gone();
         let held_ns = now.saturating_sub(since);
-        if gone || held_ns > self.opts.failsafe_hold_ms * 1_000_000 {
+        if gone || held_ns > self.opts.failsafe_hold_ms.saturating_mul(1_000_000) {
             let detail = format!(
                 "no good command after step {}; fail-safe from step {} for {:.0} ms; {}",
                 self.last_good_step
@@ -560,6 +667,30 @@ impl ClosedLoop {
             code = EXIT_FAULT;
         }
         info.stale_commands = stale;
+        let out_of_band_s = runner.out_of_band_s();
+        if out_of_band_s > 0.0 {
+            let note = format!(
+                "the vehicle could not follow the cycle: {out_of_band_s:.3} s outside EPA's +-2 mph / +-1 s band, speed error up to {:.1} km/h",
+                runner.speed_error_max_kmh()
+            );
+            eprintln!(
+                "{}: warning: {note}{}",
+                opts.log_name,
+                if opts.strict_following {
+                    " (--strict-following: exit 1)"
+                } else {
+                    ""
+                }
+            );
+            info.exit_detail = if info.exit_detail.is_empty() {
+                note
+            } else {
+                format!("{}; {note}", info.exit_detail)
+            };
+            if opts.strict_following && code == EXIT_OK {
+                code = EXIT_FAULT;
+            }
+        }
         if info.overruns > 0 {
             eprintln!(
                 "{}: {} step(s) overran their 1 ms period (longest run {})",

@@ -26,7 +26,11 @@ use controller::{Calibration, Controller};
 use plant::runner::{RunnerInputs, RunnerSetup};
 use shm_schema::{ServiceNames, Strategy};
 
-pub use crate::core::{ClosedLoop, LoopOptions, LoopOutcome};
+pub use crate::core::{
+    validate_slice, ClosedLoop, LoopOptions, LoopOutcome, BUDGET_US, CONNECT_TIMEOUT_MS,
+    FAILSAFE_HOLD_MS, FINAL_SPIN_US, TRACE_CHANNEL_ROWS, TRACE_DECIMATION, TRACE_WRITER_DELAY_US,
+    WATCHDOG_MS,
+};
 pub use crate::link::{InProcessPeer, Link};
 pub use plant::runner::{ExitReason, Pacing, RunSummary, Transport, WaitUsed};
 
@@ -79,6 +83,8 @@ pub fn build_controller(cal: Calibration, strategy: Strategy) -> Result<Controll
 /// With a `--plant-config`, says on stderr which file came from where (a folder may hold only
 /// some of them; the others are the built-in ones).
 pub fn build_plant(inputs: &RunnerInputs, opts: &LoopOptions) -> Result<RunnerSetup, LoopError> {
+    opts.validate()?;
+    validate_slice(inputs.t0_s, inputs.t1_s, inputs.duration_s)?;
     let tag = ServiceNames::run_tag(&opts.run_id);
     let setup = RunnerSetup::build(inputs, tag, opts.watchdog_steps())
         .map_err(|e| LoopError::BadInput(e.to_string()))?;

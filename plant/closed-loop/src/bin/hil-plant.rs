@@ -91,6 +91,10 @@ struct Args {
     /// controller's commands carry; a different one is warned about on stderr.
     #[arg(long, value_enum)]
     strategy: Option<Strategy>,
+    /// Exit 1 when the vehicle could not follow the cycle (time outside EPA's +-2 mph / +-1 s
+    /// band; the summary's out_of_band_s).
+    #[arg(long)]
+    strict_following: bool,
     /// Print `connected` and `progress <step> <total>` lines on stdout for an orchestrator.
     #[arg(long)]
     progress: bool,
@@ -140,6 +144,8 @@ fn options(args: &Args) -> LoopOptions {
         final_spin_us: args.final_spin_us,
         expected_strategy: args.strategy,
         log_name: "hil-plant".into(),
+        connect_timeout_ms: args.connect_timeout_ms,
+        strict_following: args.strict_following,
         ..LoopOptions::new(&args.run_id, &args.cycle)
     }
 }
@@ -148,12 +154,9 @@ fn run(args: Args) -> Result<u8, LoopError> {
     if let Err(e) = ServiceNames::for_run(&args.run_id) {
         return Err(LoopError::BadInput(format!("--run-id: {e}")));
     }
-    if args.watchdog_ms == 0 {
-        return Err(LoopError::BadInput(
-            "--watchdog-ms 0: allowed 1 or more".into(),
-        ));
-    }
     let opts = options(&args);
+    opts.validate()?;
+    closed_loop::validate_slice(args.t0, args.t1, args.duration)?;
     let inputs = RunnerInputs {
         plant_config: args.plant_config.clone(),
         runner_config: args.runner_config.clone(),
