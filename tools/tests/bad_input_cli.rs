@@ -1,7 +1,10 @@
 //! Bad input on the command line: `hil run` with a broken plant.toml, a broken controller.toml
 //! or a bad cycle CSV, and `hil map` with a broken gear_train.toml, each exit with code 2 and a
 //! message naming the file, the key or row, the value and what is allowed. In process where it
-//! is faster, over shared memory (two processes) for the plant and the calibration.
+//! is faster, over shared memory (two processes) for the plant and the calibration. Also the
+//! bounds: a cycle past 24 h or shorter than one step, an impossible grade, options out of
+//! range (`hil run` and `hil-plant`), and CSV files from other tools (BOM, CRLF, duplicated
+//! columns, extra fields).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -302,6 +305,172 @@ fn run_with_bad_cycle_csv_files_exits_2_naming_file_row_column_value_and_rule() 
     let file = root.join("nan_speed.csv").display().to_string();
     let out = hil(&["run", "--cycle", &file, "--out", "out-shm"], &root);
     assert_bad_input(&out, &[&file, "row 3, column `speed_kmh`: NaN"]);
+}
+
+/// `hil run --transport in-process --cycle <file>` over a cycle written to `root/name`.
+fn run_cycle(root: &Path, name: &str, text: &[u8], extra: &[&str]) -> (String, Output) {
+    let path = root.join(name);
+    std::fs::write(&path, text).unwrap();
+    let file = path.display().to_string();
+    let mut args = vec![
+        "run",
+        "--transport",
+        "in-process",
+        "--cycle",
+        &file,
+        "--out",
+        "out",
+    ];
+    args.extend_from_slice(extra);
+    let out = hil(&args, root);
+    (file, out)
+}
+
+#[test]
+fn run_with_a_cycle_past_24_h_exits_2_at_once_naming_the_row_and_the_limit() {
+    let root = scratch("long");
+    let t = std::time::Instant::now();
+    // 1e13 s would be 1e16 steps and an 80 TB digest vector: refused while loading.
+    let (file, out) = run_cycle(
+        &root,
+        "long.csv",
+        b"time_s,speed_kmh\n0,0\n10,5\n1e13,0\n",
+        &[],
+    );
+    assert_bad_input(
+        &out,
+        &[
+            &file,
+            "row 4, column `time_s`",
+            "exceeds the longest cycle accepted, 86400 s",
+        ],
+    );
+    assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
+    // Over shared memory the plant process refuses it the same way.
+    let out = hil(&["run", "--cycle", &file, "--out", "out-shm"], &root);
+    assert_bad_input(&out, &[&file, "86400 s"]);
+}
+
+#[test]
+fn run_and_hil_plant_with_a_huge_watchdog_exit_2_at_once_naming_the_range() {
+    let root = scratch("watchdog");
+    for transport in ["in-process", "shm"] {
+        let out = hil(
+            &run_args(transport, "out", &["--watchdog-ms", "18446744073709551615"]),
+            &root,
+        );
+        assert_bad_input(
+            &out,
+            &["--watchdog-ms 18446744073709551615", "allowed 1..=60000 ms"],
+        );
+    }
+    let plant = Path::new(HIL).with_file_name("hil-plant");
+    for (flag, value, range) in [
+        ("--watchdog-ms", "60001", "allowed 1..=60000 ms"),
+        ("--failsafe-hold-ms", "0", "allowed 1..=3600000 ms"),
+        ("--budget-us", "99999999999", "allowed 1..=1000000 us"),
+        ("--connect-timeout-ms", "0", "allowed 1..=600000 ms"),
+        ("--trace-channel-rows", "0", "allowed 1..=4194304 rows"),
+        ("--duration", "1e300", "allowed 0..=86400 s"),
+    ] {
+        let t = std::time::Instant::now();
+        let out = Command::new(&plant)
+            .args(["--run-id", "bad-watchdog", "--out"])
+            .arg(root.join("plant-out"))
+            .args([flag, value])
+            .output()
+            .expect("hil-plant runs");
+        assert_bad_input(&out, &[flag, range]);
+        assert!(t.elapsed().as_secs() < 5, "{flag}: {:?}", t.elapsed());
+    }
+    let out = hil(&run_args("in-process", "out", &["--t0=-1"]), &root);
+    assert_bad_input(&out, &["--t0 -1.0", "allowed 0..=86400 s"]);
+}
+
+#[test]
+fn run_with_a_grade_of_100_percent_exits_2_naming_the_row_and_the_limit() {
+    let root = scratch("grade");
+    let (file, out) = run_cycle(
+        &root,
+        "grade.csv",
+        b"time_s,speed_kmh,grade_pct\n0,0,0\n10,20,100\n20,0,0\n",
+        &[],
+    );
+    assert_bad_input(
+        &out,
+        &[
+            &file,
+            "row 3, column `grade_pct`: 100 %",
+            "allowed: |grade| <= 30 %",
+            "vehicle.max_grade_pct",
+        ],
+    );
+}
+
+#[test]
+fn run_with_a_cycle_shorter_than_one_step_exits_2() {
+    let root = scratch("short");
+    let (file, out) = run_cycle(
+        &root,
+        "short.csv",
+        b"time_s,speed_kmh\n0,0\n0.0004,0\n",
+        &[],
+    );
+    assert_bad_input(&out, &[&file, "less than one step (0.001 s)"]);
+    let out = hil(
+        &[
+            "run",
+            "--transport",
+            "in-process",
+            "--duration",
+            "0.0004",
+            "--out",
+            "out",
+        ],
+        &root,
+    );
+    assert_bad_input(&out, &["shorter than one step"]);
+}
+
+#[test]
+fn run_with_a_duplicated_column_or_an_extra_field_exits_2_naming_file_row_and_column() {
+    let root = scratch("dup");
+    let (file, out) = run_cycle(
+        &root,
+        "dup.csv",
+        b"time_s,speed_kmh,time_s\n0,0,0\n5,10,5\n",
+        &[],
+    );
+    assert_bad_input(
+        &out,
+        &[
+            &file,
+            "row 1 (header): column `time_s` appears twice (columns 1 and 3)",
+        ],
+    );
+    let (file, out) = run_cycle(&root, "extra.csv", b"time_s,speed_kmh\n0,0\n5,10,3\n", &[]);
+    assert_bad_input(
+        &out,
+        &[
+            &file,
+            "row 3, column 3: extra field `3`; the header has 2 columns",
+        ],
+    );
+}
+
+#[test]
+fn run_with_a_cycle_from_a_spreadsheet_bom_and_crlf_is_accepted() {
+    let root = scratch("bom");
+    let (_, out) = run_cycle(
+        &root,
+        "bom.csv",
+        b"\xef\xbb\xbftime_s,speed_kmh\r\n# exported\r\n0,0\r\n5,10\r\n",
+        &["--json"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["steps"], 5000, "{s:#}");
 }
 
 #[test]

@@ -133,6 +133,25 @@ fn ftp72_follows_the_trace_within_epa_tolerance_for_both_strategies() {
             worst.0,
             worst.1
         );
+        // The summary's own books, over every step, agree.
+        assert_eq!(
+            run.summary.out_of_band_s,
+            0.0,
+            "{}",
+            run.summary.strategy_name()
+        );
+        assert!(
+            run.summary.speed_error_max_kmh > 0.0
+                && run.summary.speed_error_max_kmh < EPA_SPEED_TOL_KMH,
+            "{}: speed_error_max_kmh {}",
+            run.summary.strategy_name(),
+            run.summary.speed_error_max_kmh
+        );
+        assert!(
+            run.summary.exit_detail.is_empty(),
+            "{}",
+            run.summary.exit_detail
+        );
     }
 }
 
