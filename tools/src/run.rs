@@ -529,6 +529,10 @@ pub fn print_human(s: &RunSummary, out: &Path) {
         s.soc_start, s.soc_end, s.shifts, s.mode_changes, s.slip_events
     );
     println!(
+        "  speed error up to {:.2} km/h, {:.3} s outside EPA's +-2 mph / +-1 s band",
+        s.speed_error_max_kmh, s.out_of_band_s
+    );
+    println!(
         "  late commands {}, rejected {}, fail-safe steps {}",
         s.late_commands,
         s.rejected_commands.total(),
