@@ -249,7 +249,6 @@ impl Cycle {
                 None => 0.0,
             };
             time_s.push(t);
-            lines.push(row);
             speed_mps.push(v / KMH_PER_MPS);
             grade.push(g);
             lines.push(row);
@@ -274,8 +273,9 @@ impl Cycle {
         for t in &mut time_s {
             *t -= t0;
         }
-        // Times so large that their differences vanish once made relative (1e20 s and 1e20 s +
-        // 1 s) no longer rise: refuse them with the row rather than integrate a zero-length step.
+        // Times whose differences vanish once made relative (-1 s, then 1e-300 s and 2e-300 s,
+        // both 1 s after the first) no longer rise: refuse them with the row rather than
+        // integrate a zero-length step.
         for i in 1..time_s.len() {
             if time_s[i] <= time_s[i - 1] {
                 return Err(CycleError::NonIncreasingTime {
@@ -464,7 +464,9 @@ mod tests {
 
     #[test]
     fn times_whose_differences_vanish_relative_to_the_first_are_refused() {
-        let e = Cycle::from_csv_str("time_s,speed_kmh\n-1e300,0\n0,5\n1,6\n", "c.csv").unwrap_err();
+        // Relative to -1 s, 1e-300 s and 2e-300 s both round to 1 s.
+        let e = Cycle::from_csv_str("time_s,speed_kmh\n-1,0\n1e-300,5\n2e-300,6\n", "c.csv")
+            .unwrap_err();
         assert!(
             matches!(e, CycleError::NonIncreasingTime { row: 4, .. }),
             "{e}"
