@@ -313,11 +313,12 @@ fn check_shm() -> Finding {
     }
     let frsize = st.f_frsize as u64;
     let mut f = grade_shm(st.f_blocks as u64 * frsize, st.f_bavail as u64 * frsize);
-    // What iceoryx2 holds there now (its default prefix iox2_).
+    // What this user's iceoryx2 holds there now (prefix iox2_<uid>_).
+    let prefix = shm_transport::user_prefix();
     let (mut files, mut bytes) = (0u64, 0u64);
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
         for e in dir.flatten() {
-            if e.file_name().to_string_lossy().starts_with("iox2_") {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
                 files += 1;
                 bytes += e.metadata().map(|m| m.len()).unwrap_or(0);
             }
@@ -335,7 +336,18 @@ fn check_stale_nodes(clean: bool) -> Finding {
     use iceoryx2::prelude::*;
     set_log_level(LogLevel::Error);
     let (mut alive, mut dead, mut other, mut cleaned, mut failed) = (0u32, 0u32, 0u32, 0u32, 0u32);
-    let listed = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let config = match shm_transport::user_config() {
+        Ok(c) => c,
+        Err(e) => {
+            return finding(
+                "stale_nodes",
+                Grade::Warn,
+                format!("cannot use this user's iceoryx2 root: {e}"),
+                "remove the directory named, or set XDG_RUNTIME_DIR to a private directory",
+            )
+        }
+    };
+    let listed = Node::<ipc::Service>::list(config, |state| {
         match state {
             NodeState::Alive(_) => alive += 1,
             NodeState::Dead(view) => {
@@ -356,7 +368,7 @@ fn check_stale_nodes(clean: bool) -> Finding {
             "stale_nodes",
             Grade::Warn,
             format!("cannot list iceoryx2 nodes: {e:?}"),
-            "check permissions on /tmp/iceoryx2 and /dev/shm/iox2_*",
+            "check permissions on this user's iceoryx2 root and /dev/shm/iox2_<uid>_*",
         );
     }
     let mut found =

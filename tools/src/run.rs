@@ -296,6 +296,9 @@ fn check_run_id_free(run_id: &str) -> anyhow::Result<()> {
 pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> {
     let strategy = args.strategy;
     check_run_id_free(run_id)?;
+    // This user's iceoryx2 root, checked before anything is spawned: a root squatted by
+    // another user (or open to group/others) is refused naming its owner and mode.
+    shm_transport::user_config().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let plant_bin = sibling("hil-plant")?;
     let ctrl_bin = sibling("hil-controller")?;
     let realtime = args.pacing == Pacing::Realtime;

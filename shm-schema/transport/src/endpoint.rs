@@ -10,6 +10,7 @@
 use std::fmt::Debug;
 use std::time::Duration;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -20,6 +21,7 @@ use shm_schema::{ControlCommand, PlantState, ServiceNames};
 
 use crate::clock::now_ns;
 use crate::signal::termination_signal;
+use crate::userconf::user_config;
 use crate::{TransportError, WaitStrategy};
 
 /// Attempts of `open_or_create` before giving up: a crashed run can leave a half-made service
@@ -45,8 +47,14 @@ pub fn quiet_iceoryx2_logs() {
 pub fn cleanup_stale_resources() -> Result<(u64, u64), TransportError> {
     let mut cleaned = 0;
     let mut failed = 0;
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<ipc::Service>::list(user_config()?, |state| {
         if let NodeState::<ipc::Service>::Dead(view) = state {
+            // iceoryx2 cleans a node without details with its global config, which would read
+            // the config files: leave such a node alone.
+            if view.details().is_none() {
+                failed += 1;
+                return CallbackProgression::Continue;
+            }
             match view.try_remove_stale_resources() {
                 Ok(()) => cleaned += 1,
                 Err(_) => failed += 1,
@@ -180,9 +188,12 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
     ) -> Result<Self, TransportError> {
         let node_name = NodeName::new(&format!("hil-{}-{run_id}", side.as_str()))
             .map_err(|e| TransportError::Name(format!("node name for run '{run_id}': {e:?}")))?;
+        let config = user_config()?;
         let node = retry("node", || {
             NodeBuilder::new()
                 .name(&node_name)
+                // This user's root and shared-memory prefix; no config file is read.
+                .config(config)
                 // The binaries handle SIGINT/SIGTERM themselves (crate::signal).
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()

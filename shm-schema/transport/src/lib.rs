@@ -15,12 +15,14 @@ mod endpoint;
 pub mod rt;
 pub mod runlock;
 pub mod signal;
+pub mod userconf;
 mod wait;
 
 pub use endpoint::{
     cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,
     Side, Wait,
 };
+pub use userconf::{user_config, user_prefix, user_root_path};
 pub use wait::{choose as choose_wait, WaitChoice, WaitStrategy};
 
 /// `eprintln!` that never panics: writes one line to stderr and ignores errors, so that a
@@ -53,6 +55,9 @@ pub enum TransportError {
     /// A run id or derived name is not usable.
     #[error("{0}")]
     Name(String),
+    /// This user's iceoryx2 root cannot be used (see [`userconf`]).
+    #[error("{0}")]
+    Config(String),
     /// Node listing or cleanup failed.
     #[error("{0}")]
     Node(String),
