@@ -1,0 +1,264 @@
+//! iceoryx2 resources are private to the user who runs: a per-user root (`/tmp/iceoryx2-<uid>`,
+//! created 0700 and checked) and shared-memory prefix (`iox2_<uid>_`), no config file read from
+//! the working directory. Run as root, the test makes an unprivileged user and runs its
+//! real-time `hil run` beside root's (both 2 s, so they overlap); it is skipped, saying why,
+//! without root or `useradd`.
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use hil_integration_tests::*;
+
+fn is_root() -> bool {
+    // SAFETY: geteuid has no failure mode and touches no memory.
+    unsafe { libc::geteuid() == 0 }
+}
+
+fn have(tool: &str) -> bool {
+    ["/usr/sbin", "/usr/bin", "/sbin", "/bin"]
+        .iter()
+        .any(|d| Path::new(d).join(tool).is_file())
+}
+
+/// An unprivileged user that exists for the test's lifetime (userdel -r on drop).
+struct TempUser {
+    name: String,
+    uid: u32,
+}
+
+impl TempUser {
+    fn create() -> Self {
+        let name = format!("hilmu{}", std::process::id());
+        let st = Command::new("useradd")
+            .args(["-m", "-s", "/bin/sh", &name])
+            .status()
+            .expect("spawn useradd");
+        assert!(st.success(), "useradd {name} failed: {st}");
+        let out = Command::new("id").args(["-u", &name]).output().unwrap();
+        let uid = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+        TempUser { name, uid }
+    }
+}
+
+impl Drop for TempUser {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(format!("/tmp/iceoryx2-{}", self.uid));
+        let _ = std::fs::remove_dir_all(format!("/tmp/hil-runs-{}", self.uid));
+        let _ = Command::new("userdel")
+            .args(["-r", &self.name])
+            .stderr(Stdio::null())
+            .status();
+    }
+}
+
+/// `hil run --duration 2 ...` as `user` from `cwd`, with the binaries in `bin`.
+fn spawn_as(user: &str, bin: &Path, cwd: &Path, run_id: &str, out: &Path) -> Child {
+    Command::new("runuser")
+        .args([
+            "-u",
+            user,
+            "--",
+            "env",
+            "-u",
+            "XDG_RUNTIME_DIR",
+            "-u",
+            "TMPDIR",
+        ])
+        .arg(bin.join("hil"))
+        .args([
+            "run",
+            "--duration",
+            "2",
+            "--pacing",
+            "realtime",
+            "--run-id",
+            run_id,
+            "--out",
+        ])
+        .arg(out)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn runuser")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// World-writable files and directories under `root` and in /dev/shm with `prefix`.
+fn world_writable(root: &Path, prefix: &str, found: &mut Vec<PathBuf>) {
+    fn walk(p: &Path, found: &mut Vec<PathBuf>) {
+        let Ok(m) = std::fs::symlink_metadata(p) else {
+            return;
+        };
+        if m.mode() & 0o002 != 0 && !found.iter().any(|f| f == p) {
+            found.push(p.to_path_buf());
+        }
+        if m.is_dir() {
+            if let Ok(rd) = std::fs::read_dir(p) {
+                for e in rd.flatten() {
+                    walk(&e.path(), found);
+                }
+            }
+        }
+    }
+    walk(root, found);
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                walk(&e.path(), found);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
+    if !is_root() {
+        println!("skipped: needs root to create a user (running as uid != 0)");
+        return;
+    }
+    if !have("useradd") || !have("userdel") || !have("runuser") {
+        println!("skipped: useradd, userdel or runuser not available");
+        return;
+    }
+    let _g = serial();
+    let t0 = Instant::now();
+    let dir = scratch("multiuser");
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // Binaries the user can reach: a fresh 0755 folder with copies.
+    let bin = dir.join("bin");
+    std::fs::create_dir(&bin).unwrap();
+    std::fs::set_permissions(&bin, std::fs::Permissions::from_mode(0o755)).unwrap();
+    for b in ["hil", "hil-plant", "hil-controller"] {
+        std::fs::copy(bin_dir().join(b), bin.join(b)).unwrap();
+        std::fs::set_permissions(bin.join(b), std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let user = TempUser::create();
+    let home = dir.join("user");
+    std::fs::create_dir(&home).unwrap();
+    let st = Command::new("chown")
+        .arg(&user.name)
+        .arg(&home)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let user_root = PathBuf::from(format!("/tmp/iceoryx2-{}", user.uid));
+    let _ = std::fs::remove_dir_all(&user_root);
+
+    // (a) The user's run and root's run at the same time, the same run id: both complete.
+    let id = run_id("mu");
+    let mut theirs = spawn_as(&user.name, &bin, &home, &id, &home.join("out"));
+    let mut ours = Command::new(bin.join("hil"))
+        .args([
+            "run",
+            "--duration",
+            "2",
+            "--pacing",
+            "realtime",
+            "--run-id",
+            &id,
+            "--out",
+        ])
+        .arg(dir.join("root-out"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut open = Vec::new();
+    let mut user_segments = false;
+    let end = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < end {
+        world_writable(&user_root, &format!("iox2_{}_", user.uid), &mut open);
+        user_segments |= std::fs::read_dir("/dev/shm").unwrap().flatten().any(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(&format!("iox2_{}_", user.uid))
+        });
+        let done_a = theirs.try_wait().unwrap().is_some();
+        let done_b = ours.try_wait().unwrap().is_some();
+        if done_a && done_b {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let theirs = theirs.wait_with_output().unwrap();
+    let ours = ours.wait_with_output().unwrap();
+    assert_eq!(
+        theirs.status.code(),
+        Some(0),
+        "user's run: {}",
+        text(&theirs)
+    );
+    assert_eq!(ours.status.code(), Some(0), "root's run: {}", text(&ours));
+    assert!(home.join("out").join("summary.json").is_file());
+    assert!(dir.join("root-out").join("summary.json").is_file());
+    let m = std::fs::symlink_metadata(&user_root).expect("the user's iceoryx2 root");
+    assert!(m.is_dir());
+    assert_eq!(m.uid(), user.uid);
+    assert_eq!(m.mode() & 0o777, 0o700, "the user's root is private");
+    assert!(
+        user_segments,
+        "the user's shared memory carries its own prefix"
+    );
+    // iceoryx2 0.10 creates its 16-byte global management segment 0666 (hard-coded); every
+    // other file of the user's is closed to writes by others.
+    open.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
+    assert!(open.is_empty(), "world-writable iceoryx2 files: {open:?}");
+
+    // (b) A root squatted before the user's first run: refused with a clear message.
+    std::fs::remove_dir_all(&user_root).unwrap();
+    std::fs::create_dir(&user_root).unwrap();
+    std::fs::set_permissions(&user_root, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let refused = spawn_as(&user.name, &bin, &home, &id, &home.join("out2"))
+        .wait_with_output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        matches!(refused.status.code(), Some(1) | Some(2)),
+        "{}",
+        text(&refused)
+    );
+    assert!(
+        err.contains(&format!("{} is not ours", user_root.display()))
+            && err.contains("owned by uid 0")
+            && err.contains("mode 0777"),
+        "{}",
+        text(&refused)
+    );
+    assert!(!err.contains("InternalError"), "{}", text(&refused));
+    println!("refused as expected: {}", err.trim());
+    drop(user);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(t0.elapsed() < Duration::from_secs(30), "{:?}", t0.elapsed());
+}
+
+#[test]
+fn a_garbage_iceoryx2_toml_in_the_working_directory_is_not_read() {
+    let _g = serial();
+    let dir = scratch("garbage-config");
+    std::fs::create_dir(dir.join("config")).unwrap();
+    std::fs::write(
+        dir.join("config").join("iceoryx2.toml"),
+        "[global\nroot-path = 42 = ]]] not toml\n",
+    )
+    .unwrap();
+    let out = Command::new(bin("hil"))
+        .args(["run", "--duration", "1", "--out"])
+        .arg(dir.join("out"))
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("iceoryx2.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
