@@ -222,11 +222,7 @@ fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
         .wait_with_output()
         .unwrap();
     let err = String::from_utf8_lossy(&refused.stderr);
-    assert!(
-        matches!(refused.status.code(), Some(1) | Some(2)),
-        "{}",
-        text(&refused)
-    );
+    assert!(refused.status.code() == Some(2), "{}", text(&refused));
     assert!(
         err.contains(&format!("{} is not ours", user_root.display()))
             && err.contains("owned by uid 0")
