@@ -46,6 +46,14 @@ impl Drop for TempUser {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(format!("/tmp/iceoryx2-{}", self.uid));
         let _ = std::fs::remove_dir_all(format!("/tmp/hil-runs-{}", self.uid));
+        let prefix = format!("iox2_{}_", self.uid);
+        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&prefix) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
         let _ = Command::new("userdel")
             .args(["-r", &self.name])
             .stderr(Stdio::null())
@@ -209,10 +217,25 @@ fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
         user_segments,
         "the user's shared memory carries its own prefix"
     );
-    // iceoryx2 0.10 creates its 16-byte global management segment 0666 (hard-coded); every
-    // other file of the user's is closed to writes by others.
+    // iceoryx2 0.10 creates its 16-byte global management segment 0666 (hard-coded); each
+    // node then closes it to 0600, so it may be seen open only for that moment. Every other
+    // file of the user's is closed to writes by others.
     open.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
     assert!(open.is_empty(), "world-writable iceoryx2 files: {open:?}");
+    let mgmt: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(&format!("iox2_{}_", user.uid)) && n.ends_with(".global_mgmt")
+        })
+        .collect();
+    assert!(!mgmt.is_empty(), "the user's global management segment");
+    for e in &mgmt {
+        let m = e.metadata().unwrap();
+        assert_eq!(m.uid(), user.uid);
+        assert_eq!(m.mode() & 0o777, 0o600, "{:?}", e.path());
+    }
 
     // (b) A root squatted before the user's first run: refused with a clear message.
     std::fs::remove_dir_all(&user_root).unwrap();

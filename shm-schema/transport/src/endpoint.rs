@@ -198,6 +198,9 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()
         })?;
+        // The node has opened or created the user's global management segment, 0666 in
+        // iceoryx2 0.10: close it to group and others.
+        crate::userconf::close_global_mgmt_segment();
         // Subscribers and listeners first: once the peer sees this side's ports, everything it
         // sends is received.
         let tx_event = open_event(&node, tx.1)?;

@@ -11,7 +11,7 @@
 //! shared-memory names in /dev/shm get the prefix `iox2_<uid>_`, so two users' segments cannot
 //! collide. Every node, the stale-resource listing and cleanup use it.
 
-use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path as StdPath, PathBuf};
 use std::sync::OnceLock;
 
@@ -106,6 +106,36 @@ fn build() -> Result<Config, String> {
     Ok(config)
 }
 
+/// Closes this user's iceoryx2 global management segment (`/dev/shm/iox2_<uid>_*.global_mgmt`,
+/// a node counter) to group and others. iceoryx2 0.10 creates it with mode 0666 whatever the
+/// caller wants; it persists, so after the first node of a user it stays 0600. Only regular
+/// files owned by this uid are touched. Returns how many were changed.
+pub fn close_global_mgmt_segment() -> usize {
+    let uid = uid();
+    let prefix = user_prefix();
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut changed = 0;
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.starts_with(&prefix) || !name.ends_with(".global_mgmt") {
+            continue;
+        }
+        let Ok(m) = std::fs::symlink_metadata(e.path()) else {
+            continue;
+        };
+        if !m.file_type().is_file() || m.uid() != uid || m.mode() & 0o077 == 0 {
+            continue;
+        }
+        let p = std::fs::Permissions::from_mode(m.mode() & 0o700);
+        if std::fs::set_permissions(e.path(), p).is_ok() {
+            changed += 1;
+        }
+    }
+    changed
+}
+
 /// This user's iceoryx2 configuration (see the module documentation), built once per process.
 /// Never reads a configuration file. An error names the root, its owner and mode.
 pub fn user_config() -> Result<&'static Config, TransportError> {
@@ -119,7 +149,6 @@ pub fn user_config() -> Result<&'static Config, TransportError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::os::unix::fs::PermissionsExt;
 
     fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!(
