@@ -279,5 +279,30 @@ fn a_garbage_iceoryx2_toml_in_the_working_directory_is_not_read() {
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("iceoryx2.toml"), "{err}");
+    // iceoryx2 falls back to defaults on a garbage file, so the run above alone does not tell:
+    // a valid file that moves the root and the prefix must leave no trace either.
+    let trap = dir.join("trap-root");
+    let prefix = format!("trap{}_", std::process::id());
+    std::fs::write(
+        dir.join("config").join("iceoryx2.toml"),
+        format!(
+            "[global]\nroot-path = \"{}/\"\nprefix = \"{prefix}\"\n",
+            trap.display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(bin("hil"))
+        .args(["run", "--duration", "1", "--out"])
+        .arg(dir.join("out2"))
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    assert!(!trap.exists(), "the config file's root-path was used");
+    let used = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .any(|e| e.file_name().to_string_lossy().starts_with(&prefix));
+    assert!(!used, "the config file's prefix was used");
     let _ = std::fs::remove_dir_all(&dir);
 }
