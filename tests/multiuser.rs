@@ -217,9 +217,9 @@ fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
         user_segments,
         "the user's shared memory carries its own prefix"
     );
-    // iceoryx2 0.10 creates its 16-byte global management segment 0666 (hard-coded); each
-    // node then closes it to 0600, so it may be seen open only for that moment. Every other
-    // file of the user's is closed to writes by others.
+    // iceoryx2 0.10 creates its 16-byte global management segment with mode 0666 (fixed in its
+    // code, not configurable); each node then closes it to 0600, so it may be seen open only for
+    // that moment. Every other file of the user's is closed to writes by others.
     open.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
     assert!(open.is_empty(), "world-writable iceoryx2 files: {open:?}");
     let mgmt: Vec<_> = std::fs::read_dir("/dev/shm")

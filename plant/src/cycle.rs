@@ -339,7 +339,9 @@ impl Cycle {
     #[inline]
     pub fn speed_range_mps_from(&self, hint: &mut usize, a: f64, b: f64) -> (f64, f64) {
         let va = self.speed_at_mps_from(hint, a);
-        let vb = self.speed_at_mps(b);
+        // b lies after a: searching forward from a's segment walks only the window.
+        let mut hint_b = *hint;
+        let vb = self.speed_at_mps_from(&mut hint_b, b);
         let (mut lo, mut hi) = (va.min(vb), va.max(vb));
         let mut j = *hint;
         while j < self.time_s.len() && self.time_s[j] < b {

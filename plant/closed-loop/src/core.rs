@@ -267,6 +267,7 @@ pub struct ClosedLoop {
     hists: Hists,
     realtime: bool,
     timed: bool,
+    ns: Durations,
     progress: Option<Arc<AtomicU64>>,
     started: bool,
     t_start: u64,
@@ -279,6 +280,27 @@ pub struct ClosedLoop {
     stale: u64,
     overrun_run: u64,
     ended: Option<u8>,
+}
+
+/// The options' durations in ns, converted once ([`LoopOptions::validate`] bounds them, so
+/// the products cannot overflow).
+#[derive(Debug, Clone, Copy)]
+struct Durations {
+    watchdog: u64,
+    budget: u64,
+    final_spin: u64,
+    failsafe_hold: u64,
+}
+
+impl Durations {
+    fn of(o: &LoopOptions) -> Self {
+        Self {
+            watchdog: o.watchdog_ms * 1_000_000,
+            budget: o.budget_us * 1_000,
+            final_spin: o.final_spin_us * 1_000,
+            failsafe_hold: o.failsafe_hold_ms * 1_000_000,
+        }
+    }
 }
 
 impl ClosedLoop {
@@ -350,6 +372,7 @@ impl ClosedLoop {
             hists: Hists::new(),
             realtime,
             timed: shm || realtime || opts.measure_latency,
+            ns: Durations::of(&opts),
             progress: None,
             started: false,
             t_start: 0,
@@ -485,11 +508,9 @@ impl ClosedLoop {
             Some((step, t)) if step == k => t,
             _ => {
                 if self.realtime {
-                    sleep_then_spin_until_ns(
-                        deadline_k,
-                        self.opts.final_spin_us.saturating_mul(1_000),
-                        || termination_signal().is_some(),
-                    );
+                    sleep_then_spin_until_ns(deadline_k, self.ns.final_spin, || {
+                        termination_signal().is_some()
+                    });
                     self.hists
                         .tick_lateness
                         .record(now_ns().saturating_sub(deadline_k));
@@ -507,7 +528,7 @@ impl ClosedLoop {
                 }
             }
         };
-        let watchdog_ns = self.opts.watchdog_ms.saturating_mul(1_000_000);
+        let watchdog_ns = self.ns.watchdog;
         let wait_until = if self.realtime {
             // Released more than a period late (the plant itself stalled): the controller still
             // gets its whole budget from the state's publication.
@@ -516,12 +537,12 @@ impl ClosedLoop {
             } else {
                 deadline_k
             };
-            release.saturating_add(self.opts.budget_us.saturating_mul(1_000))
+            release + self.ns.budget
         } else if self.runner.in_failsafe() {
             // Fail-safe in lockstep: the world runs at 1 ms per step while waiting.
             t_sent + STEP_NS
         } else {
-            t_sent.saturating_add(watchdog_ns)
+            t_sent + watchdog_ns
         };
         let received = match self.link.receive_command(k, wait_until, &mut self.stale) {
             Ok(r) => r,
@@ -638,7 +659,7 @@ impl ClosedLoop {
         };
         let gone = k.is_multiple_of(PEER_CHECK_STEPS) && self.link.peer_gone();
         let held_ns = now.saturating_sub(since);
-        if gone || held_ns > self.opts.failsafe_hold_ms.saturating_mul(1_000_000) {
+        if gone || held_ns > self.ns.failsafe_hold {
             let detail = format!(
                 "no good command after step {}; fail-safe from step {} for {:.0} ms; {}",
                 self.last_good_step
