@@ -11,7 +11,7 @@ use std::fmt::Debug;
 use std::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -356,14 +356,20 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                     .listener
                     .as_ref()
                     .ok_or_else(|| TransportError::Receive("event wait without listener".into()))?;
-                listener
-                    .timed_wait(|_| {}, Duration::from_nanos(slice))
-                    .map_err(|e| TransportError::Receive(format!("event wait: {e:?}")))?;
+                // EINTR is not a transport fault: Linux fails epoll and futex waits with it after
+                // the process was stopped (SIGSTOP, a debugger, a frozen cgroup) and continued,
+                // even without a handler. The loop head re-checks samples, the deadline and a real
+                // termination request, so an interrupted wait just waits again.
+                match listener.timed_wait(|_| {}, Duration::from_nanos(slice)) {
+                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                    Err(e) => return Err(TransportError::Receive(format!("event wait: {e:?}"))),
+                }
                 // Drain notifications that arrived meanwhile, so that a stale one does not wake
                 // the next wait for nothing.
-                listener
-                    .try_wait(|_| {})
-                    .map_err(|e| TransportError::Receive(format!("event drain: {e:?}")))?;
+                match listener.try_wait(|_| {}) {
+                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                    Err(e) => return Err(TransportError::Receive(format!("event drain: {e:?}"))),
+                }
             },
         }
     }
