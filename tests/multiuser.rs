@@ -129,7 +129,7 @@ fn world_writable(root: &Path, prefix: &str, found: &mut Vec<PathBuf>) {
 }
 
 #[test]
-fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
+fn a_second_user_runs_beside_root_cannot_block_its_names_and_a_squatted_root_is_refused() {
     if !is_root() {
         println!("skipped: needs root to create a user (running as uid != 0)");
         return;
@@ -183,14 +183,26 @@ fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
         .unwrap();
     let mut open = Vec::new();
     let mut user_segments = false;
+    let mut user_mgmt = Vec::new();
+    // Root's names in /dev/shm during the run: what another user can learn by listing it.
+    let mut root_names: Vec<String> = Vec::new();
     let end = Instant::now() + Duration::from_secs(20);
     while Instant::now() < end {
         world_writable(&user_root, &format!("iox2_{}_", user.uid), &mut open);
-        user_segments |= std::fs::read_dir("/dev/shm").unwrap().flatten().any(|e| {
-            e.file_name()
-                .to_string_lossy()
-                .starts_with(&format!("iox2_{}_", user.uid))
-        });
+        for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.starts_with(&format!("iox2_{}_", user.uid)) {
+                user_segments = true;
+                if n.ends_with(".global_mgmt") {
+                    if let Ok(m) = e.metadata() {
+                        user_mgmt.push((n.clone(), m.uid()));
+                    }
+                }
+            }
+            if n.starts_with("iox2_0_r") && !root_names.contains(&n) {
+                root_names.push(n);
+            }
+        }
         let done_a = theirs.try_wait().unwrap().is_some();
         let done_b = ours.try_wait().unwrap().is_some();
         if done_a && done_b {
@@ -222,20 +234,76 @@ fn a_second_user_runs_beside_root_and_a_squatted_root_is_refused() {
     // that moment. Every other file of the user's is closed to writes by others.
     open.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
     assert!(open.is_empty(), "world-writable iceoryx2 files: {open:?}");
-    let mgmt: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.starts_with(&format!("iox2_{}_", user.uid)) && n.ends_with(".global_mgmt")
-        })
-        .collect();
-    assert!(!mgmt.is_empty(), "the user's global management segment");
-    for e in &mgmt {
-        let m = e.metadata().unwrap();
-        assert_eq!(m.uid(), user.uid);
-        assert_eq!(m.mode() & 0o777, 0o600, "{:?}", e.path());
+    assert!(
+        !user_mgmt.is_empty(),
+        "the user's global management segment"
+    );
+    for (n, uid) in &user_mgmt {
+        assert_eq!(*uid, user.uid, "{n}");
     }
+    assert!(
+        !root_names.is_empty(),
+        "root's run has names in /dev/shm with a run prefix"
+    );
+
+    // (c) The user takes every name root's run used, both as seen (the same run prefix) and as
+    // it would be without the run's random part (the plain per-user prefix), before root runs
+    // the same run id again: root's run does not depend on any of them and completes.
+    let mut squat = Vec::new();
+    for n in &root_names {
+        // iox2_0_r<16 hex>_<rest>
+        let rest = &n["iox2_0_r".len() + 17..];
+        squat.push(n.clone());
+        squat.push(format!("iox2_0_{rest}"));
+    }
+    let script = squat
+        .iter()
+        .map(|n| format!("printf 0123456789abcdef > /dev/shm/{n} 2>/dev/null; chmod 666 /dev/shm/{n} 2>/dev/null;"))
+        .collect::<String>();
+    let st = Command::new("runuser")
+        .args(["-u", &user.name, "--", "sh", "-c", &script])
+        .status()
+        .unwrap();
+    assert!(st.success(), "squatting script");
+    let taken = squat
+        .iter()
+        .filter(|n| {
+            std::fs::symlink_metadata(format!("/dev/shm/{n}"))
+                .map(|m| m.uid() == user.uid)
+                .unwrap_or(false)
+        })
+        .count();
+    assert!(
+        taken > 0,
+        "the user could take none of the names: {squat:?}"
+    );
+    let again = Command::new(bin.join("hil"))
+        .args([
+            "run",
+            "--duration",
+            "2",
+            "--pacing",
+            "realtime",
+            "--run-id",
+            &id,
+            "--out",
+        ])
+        .arg(dir.join("root-out-again"))
+        .output()
+        .unwrap();
+    for n in &squat {
+        let p = PathBuf::from(format!("/dev/shm/{n}"));
+        if std::fs::symlink_metadata(&p).is_ok_and(|m| m.uid() == user.uid) {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    assert_eq!(
+        again.status.code(),
+        Some(0),
+        "root's run after the user took {taken} names: {}",
+        text(&again)
+    );
+    println!("root's run completed with {taken} of its earlier names taken by another user");
 
     // (b) A root squatted before the user's first run: refused with a clear message.
     std::fs::remove_dir_all(&user_root).unwrap();

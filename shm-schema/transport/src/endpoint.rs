@@ -21,7 +21,11 @@ use shm_schema::{ControlCommand, PlantState, ServiceNames};
 
 use crate::clock::now_ns;
 use crate::signal::termination_signal;
-use crate::userconf::user_config;
+use crate::userconf::{
+    config_for_prefix, create_run_config, join_run_config, live_run_prefix_set,
+    remove_dead_run_prefix_files, remove_prefix_files, run_prefixes_in_use, user_config,
+    JOIN_TIMEOUT,
+};
 use crate::{TransportError, WaitStrategy};
 
 /// Attempts of `open_or_create` before giving up: a crashed run can leave a half-made service
@@ -42,12 +46,37 @@ pub fn quiet_iceoryx2_logs() {
     set_log_level(LogLevel::Error);
 }
 
-/// Removes the resources of dead nodes (processes killed mid-run) before this run starts.
-/// Returns how many dead nodes were cleaned and how many could not be.
+/// Removes the resources of dead nodes (processes killed mid-run) before this run starts, for
+/// this user's plain prefix and every run prefix found; a run prefix with no node left and no
+/// live plant loses its remaining files in /dev/shm. Returns how many dead nodes were cleaned
+/// and how many could not be.
 pub fn cleanup_stale_resources() -> Result<(u64, u64), TransportError> {
+    let (mut cleaned, mut failed, _) = cleanup_with(user_config()?)?;
+    remove_dead_run_prefix_files();
+    let live = live_run_prefix_set();
+    for prefix in run_prefixes_in_use() {
+        if live.contains(&prefix) {
+            continue;
+        }
+        let (c, f, alive) = cleanup_with(config_for_prefix(&prefix)?)?;
+        cleaned += c;
+        failed += f;
+        if alive == 0 && f == 0 {
+            remove_prefix_files(&prefix);
+        }
+    }
+    Ok((cleaned, failed))
+}
+
+/// Cleans the dead nodes of one prefix: (cleaned, failed, nodes still alive).
+fn cleanup_with(config: &Config) -> Result<(u64, u64, u64), TransportError> {
     let mut cleaned = 0;
     let mut failed = 0;
-    Node::<ipc::Service>::list(user_config()?, |state| {
+    let mut alive = 0;
+    Node::<ipc::Service>::list(config, |state| {
+        if !matches!(state, NodeState::<ipc::Service>::Dead(_)) {
+            alive += 1;
+        }
         if let NodeState::<ipc::Service>::Dead(view) = state {
             // iceoryx2 cleans a node without details with its global config, which would read
             // the config files: leave such a node alone.
@@ -65,7 +94,7 @@ pub fn cleanup_stale_resources() -> Result<(u64, u64), TransportError> {
     .map_err(|e| {
         TransportError::Node(format!("listing nodes for stale-resource cleanup: {e:?}"))
     })?;
-    Ok((cleaned, failed))
+    Ok((cleaned, failed, alive))
 }
 
 /// Outcome of waiting for a sample.
@@ -109,8 +138,25 @@ pub struct Duplex<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend +
     listener: Option<Listener<ipc::Service>>,
     notify_peer: bool,
     wait: WaitStrategy,
+    /// The run whose prefix this side published (the plant), withdrawn when it is dropped.
+    published_run: Option<String>,
+    /// The run's shared-memory prefix.
+    prefix: String,
     // Last field: dropped after every port.
     node: Node<ipc::Service>,
+}
+
+impl<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> Drop
+    for Duplex<Tx, Rx>
+{
+    fn drop(&mut self) {
+        if let Some(id) = &self.published_run {
+            crate::userconf::withdraw_run_prefix(id);
+            // The run's node counter: read only when a node is created, so it can go now
+            // (a peer still running keeps its node); it would otherwise stay in /dev/shm.
+            crate::userconf::remove_global_mgmt(&self.prefix);
+        }
+    }
 }
 
 /// The plant's end: publishes [`PlantState`], receives [`ControlCommand`].
@@ -188,11 +234,15 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
     ) -> Result<Self, TransportError> {
         let node_name = NodeName::new(&format!("hil-{}-{run_id}", side.as_str()))
             .map_err(|e| TransportError::Name(format!("node name for run '{run_id}': {e:?}")))?;
-        let config = user_config()?;
+        // The run's own prefix: drawn and published by the plant, read by whoever joins.
+        let (config, published_run) = match side {
+            Side::Plant => (create_run_config(run_id)?, Some(run_id.to_string())),
+            Side::Controller => (join_run_config(run_id, JOIN_TIMEOUT)?, None),
+        };
         let node = retry("node", || {
             NodeBuilder::new()
                 .name(&node_name)
-                // This user's root and shared-memory prefix; no config file is read.
+                // This user's root and the run's shared-memory prefix; no config file is read.
                 .config(config)
                 // The binaries handle SIGINT/SIGTERM themselves (crate::signal).
                 .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -247,6 +297,8 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             listener,
             notify_peer: false,
             wait,
+            published_run,
+            prefix: config.global.prefix.to_string(),
             node,
         })
     }

@@ -22,7 +22,9 @@ pub use endpoint::{
     cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,
     Side, Wait,
 };
-pub use userconf::{user_config, user_prefix, user_root_path};
+pub use userconf::{
+    join_run_config, live_run_prefix, run_prefix_path, user_config, user_prefix, user_root_path,
+};
 pub use wait::{choose as choose_wait, WaitChoice, WaitStrategy};
 
 /// `eprintln!` that never panics: writes one line to stderr and ignores errors, so that a

@@ -9,11 +9,24 @@
 //! `/tmp/iceoryx2-<uid>`; the root is created with mode 0700 if missing and refused when it
 //! is a symlink, not a directory, owned by another uid or open to group or others. The
 //! shared-memory names in /dev/shm get the prefix `iox2_<uid>_`, so two users' segments cannot
-//! collide. Every node, the stale-resource listing and cleanup use it.
+//! collide.
+//!
+//! /dev/shm is one directory for all users and its listing is world-readable, so a name that
+//! can be predicted can be taken first by another user (a file of the same name makes
+//! iceoryx2's exclusive create fail and denies the run). Each run therefore gets its own
+//! prefix `iox2_<uid>_r<nonce>_`, with 64 random bits drawn by the plant when it opens the run
+//! ([`create_run_config`]). The plant publishes it in `<root>/runs/<run-id>.prefix` (inside the
+//! 0700 root, so only this user can read it) with its pid; the controller and any other
+//! process of this user that joins the run ([`join_run_config`]) reads it from there. Nothing a
+//! run creates in /dev/shm has a name known before the run starts. [`run_prefixes_in_use`]
+//! finds the prefixes of earlier runs for the stale-resource cleanup.
 
-use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path as StdPath, PathBuf};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
+use std::time::Duration;
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::{FileName, Path, SemanticString};
@@ -146,6 +159,282 @@ pub fn user_config() -> Result<&'static Config, TransportError> {
         .map_err(|e| TransportError::Config(e.clone()))
 }
 
+/// How long a process joining a run waits for the plant to publish the run's prefix.
+pub const JOIN_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Hex digits of a run's nonce (64 random bits).
+const NONCE_HEX: usize = 16;
+
+/// `<root>/runs`: where plants publish their runs' prefixes (0700, inside the private root).
+pub fn runs_dir() -> PathBuf {
+    user_root_path().join("runs")
+}
+
+/// `<root>/runs/<run-id>.prefix`.
+pub fn run_prefix_path(run_id: &str) -> PathBuf {
+    runs_dir().join(format!("{run_id}.prefix"))
+}
+
+/// True when `p` has the form of a run prefix of this user: `iox2_<uid>_r<16 hex>_`.
+fn is_run_prefix(p: &str) -> bool {
+    let Some(rest) = p.strip_prefix(&user_prefix()) else {
+        return false;
+    };
+    let b = rest.as_bytes();
+    b.len() == NONCE_HEX + 2
+        && b[0] == b'r'
+        && b[NONCE_HEX + 1] == b'_'
+        && b[1..=NONCE_HEX].iter().all(|c| c.is_ascii_hexdigit())
+}
+
+/// The run prefix a name in /dev/shm or under the root starts with, if any.
+fn run_prefix_of(name: &str) -> Option<String> {
+    let n = user_prefix().len() + NONCE_HEX + 2;
+    let p = name.get(..n)?;
+    is_run_prefix(p).then(|| p.to_string())
+}
+
+fn random_nonce() -> Result<String, String> {
+    let mut b = [0u8; NONCE_HEX / 2];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut b))
+        .map_err(|e| format!("reading /dev/urandom for the run's shared-memory prefix: {e}"))?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
+/// The configuration for `prefix` (this user's root), built once per prefix and process.
+fn config_with_prefix(prefix: &str) -> Result<&'static Config, TransportError> {
+    static BY_PREFIX: OnceLock<Mutex<HashMap<String, &'static Config>>> = OnceLock::new();
+    let base = user_config()?;
+    let mut map = BY_PREFIX
+        .get_or_init(|| Mutex::new(HashMap::new()))
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    if let Some(c) = map.get(prefix) {
+        return Ok(c);
+    }
+    let mut c = base.clone();
+    c.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| TransportError::Config(format!("iceoryx2 prefix {prefix}: {e:?}")))?;
+    // One configuration per run and process, for the life of the process.
+    let c: &'static Config = Box::leak(Box::new(c));
+    map.insert(prefix.to_string(), c);
+    Ok(c)
+}
+
+fn ensure_runs_dir() -> Result<PathBuf, TransportError> {
+    user_config()?;
+    let d = runs_dir();
+    ensure_private_root(&d, uid()).map_err(TransportError::Config)?;
+    Ok(d)
+}
+
+/// Opens a new run: draws its prefix, publishes it with this process's pid in
+/// `<root>/runs/<run-id>.prefix` (0600, written to a temporary file and renamed into place,
+/// never through a symlink) and returns the run's configuration. The caller is the run's one
+/// plant (it holds the run lock or is alone in its process).
+pub fn create_run_config(run_id: &str) -> Result<&'static Config, TransportError> {
+    let dir = ensure_runs_dir()?;
+    let prefix = format!(
+        "{}r{}_",
+        user_prefix(),
+        random_nonce().map_err(TransportError::Config)?
+    );
+    let path = run_prefix_path(run_id);
+    let tmp = dir.join(format!(".{run_id}.{}.tmp", std::process::id()));
+    let io = |what: &str, e: std::io::Error| {
+        TransportError::Config(format!("{what} {}: {e}", path.display()))
+    };
+    let _ = std::fs::remove_file(&tmp);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(&tmp)
+        .map_err(|e| io("publishing the run's prefix in", e))?;
+    writeln!(f, "{prefix}\n{}", std::process::id())
+        .and_then(|()| f.sync_all())
+        .map_err(|e| io("publishing the run's prefix in", e))?;
+    drop(f);
+    std::fs::rename(&tmp, &path).map_err(|e| io("publishing the run's prefix in", e))?;
+    config_with_prefix(&prefix)
+}
+
+/// What a run's prefix file says: (prefix, publisher pid), if it is well formed and ours.
+fn read_run_prefix(path: &StdPath) -> Option<(String, u32)> {
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+        .ok()?;
+    let m = f.metadata().ok()?;
+    if !m.file_type().is_file() || m.uid() != uid() || m.mode() & 0o077 != 0 {
+        return None;
+    }
+    let mut s = String::new();
+    f.read_to_string(&mut s).ok()?;
+    let mut lines = s.lines();
+    let prefix = lines.next()?.trim().to_string();
+    let pid = lines.next()?.trim().parse().ok()?;
+    is_run_prefix(&prefix).then_some((prefix, pid))
+}
+
+fn alive(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks that the process exists and may be signalled.
+    pid == std::process::id() || unsafe { libc::kill(pid as libc::pid_t, 0) } == 0
+}
+
+/// The prefix of live run `run_id`, if its plant has published one and still runs.
+pub fn live_run_prefix(run_id: &str) -> Option<String> {
+    read_run_prefix(&run_prefix_path(run_id))
+        .filter(|(_, pid)| alive(*pid))
+        .map(|(p, _)| p)
+}
+
+/// The prefixes named by live plants' prefix files (runs starting or running now).
+pub fn live_run_prefix_set() -> Vec<String> {
+    let Ok(rd) = std::fs::read_dir(runs_dir()) else {
+        return Vec::new();
+    };
+    rd.flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".prefix"))
+        .filter_map(|e| read_run_prefix(&e.path()))
+        .filter(|(_, pid)| alive(*pid))
+        .map(|(p, _)| p)
+        .collect()
+}
+
+/// Joins run `run_id`: waits up to `timeout` for its plant to publish the run's prefix (a file
+/// left by a dead plant is not taken) and returns the run's configuration.
+pub fn join_run_config(run_id: &str, timeout: Duration) -> Result<&'static Config, TransportError> {
+    user_config()?;
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(prefix) = live_run_prefix(run_id) {
+            return config_with_prefix(&prefix);
+        }
+        if start.elapsed() >= timeout || crate::signal::termination_signal().is_some() {
+            return Err(TransportError::Config(format!(
+                "no live plant of run '{run_id}' has published the run's shared-memory prefix \
+                 in {} within {:.0} s (is hil-plant running this run id as this user?)",
+                run_prefix_path(run_id).display(),
+                timeout.as_secs_f64()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Removes run `run_id`'s prefix file if this process published it (the plant, at its end).
+pub fn withdraw_run_prefix(run_id: &str) {
+    let path = run_prefix_path(run_id);
+    if read_run_prefix(&path).is_some_and(|(_, pid)| pid == std::process::id()) {
+        let _ = std::fs::remove_file(path);
+    }
+}
+
+/// The run prefixes of this user that appear in the root's node folder or in /dev/shm (runs
+/// alive, or dead ones whose resources remain), sorted.
+pub fn run_prefixes_in_use() -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for dir in [user_root_path().join("nodes"), PathBuf::from("/dev/shm")] {
+        let Ok(rd) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            if let Some(p) = run_prefix_of(&e.file_name().to_string_lossy()) {
+                if !out.contains(&p) {
+                    out.push(p);
+                }
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The configuration of an existing run prefix (for the stale-resource cleanup and listings).
+pub fn config_for_prefix(prefix: &str) -> Result<&'static Config, TransportError> {
+    if !is_run_prefix(prefix) {
+        return Err(TransportError::Config(format!(
+            "'{prefix}' is not a run prefix of this user"
+        )));
+    }
+    config_with_prefix(prefix)
+}
+
+/// Removes this user's files in /dev/shm that start with `prefix` (a dead run's leftovers, such
+/// as its global management segment). Returns how many were removed.
+pub fn remove_prefix_files(prefix: &str) -> usize {
+    if !is_run_prefix(prefix) {
+        return 0;
+    }
+    let Ok(rd) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.starts_with(prefix) {
+            continue;
+        }
+        let ours = std::fs::symlink_metadata(e.path())
+            .map(|m| m.file_type().is_file() && m.uid() == uid())
+            .unwrap_or(false);
+        if ours && std::fs::remove_file(e.path()).is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Removes the global management segment(s) of run prefix `prefix` from /dev/shm.
+pub fn remove_global_mgmt(prefix: &str) -> usize {
+    if !is_run_prefix(prefix) {
+        return 0;
+    }
+    let Ok(rd) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix)
+            && name.ends_with(".global_mgmt")
+            && std::fs::symlink_metadata(e.path())
+                .map(|m| m.file_type().is_file() && m.uid() == uid())
+                .unwrap_or(false)
+            && std::fs::remove_file(e.path()).is_ok()
+        {
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Removes prefix files under `<root>/runs` whose plant is no longer alive.
+pub fn remove_dead_run_prefix_files() -> usize {
+    let Ok(rd) = std::fs::read_dir(runs_dir()) else {
+        return 0;
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.ends_with(".prefix") {
+            continue;
+        }
+        let dead = match read_run_prefix(&e.path()) {
+            Some((_, pid)) => !alive(pid),
+            None => false,
+        };
+        if dead && std::fs::remove_file(e.path()).is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,6 +483,46 @@ mod tests {
         let e = ensure_private_root(&target, uid() + 1).unwrap_err();
         assert!(e.contains("not ours"), "{e}");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_run_prefix_is_fresh_per_run_private_and_found_by_a_joiner() {
+        let id = format!("uc-{}", std::process::id());
+        let a = create_run_config(&id).unwrap().global.prefix.to_string();
+        let path = run_prefix_path(&id);
+        let m = std::fs::symlink_metadata(&path).unwrap();
+        assert_eq!(m.mode() & 0o777, 0o600);
+        let j = join_run_config(&id, Duration::from_secs(1)).unwrap();
+        assert_eq!(j.global.prefix.to_string(), a);
+        let b = create_run_config(&id).unwrap().global.prefix.to_string();
+        assert_ne!(a, b, "a second run of the same id gets a new prefix");
+        assert!(is_run_prefix(&a) && is_run_prefix(&b), "{a} {b}");
+        assert_eq!(
+            run_prefix_of(&format!("{b}abc_node.global_mgmt")),
+            Some(b.clone())
+        );
+        assert_eq!(
+            run_prefix_of(&format!("{}0123456789abcdef0123", user_prefix())),
+            None
+        );
+        withdraw_run_prefix(&id);
+        assert!(!path.exists());
+        let e = join_run_config(&id, Duration::from_millis(20)).unwrap_err();
+        assert!(e.to_string().contains("no live plant"), "{e}");
+    }
+
+    #[test]
+    fn a_prefix_file_of_a_dead_plant_is_not_joined_and_is_removed() {
+        let id = format!("uc-dead-{}", std::process::id());
+        create_run_config(&id).unwrap();
+        let path = run_prefix_path(&id);
+        // A pid that cannot be alive: above the kernel's pid_max limit (2^22).
+        let s = std::fs::read_to_string(&path).unwrap();
+        let prefix = s.lines().next().unwrap().to_string();
+        std::fs::write(&path, format!("{prefix}\n{}\n", (1u32 << 22) + 7)).unwrap();
+        assert!(live_run_prefix(&id).is_none());
+        assert!(remove_dead_run_prefix_files() >= 1);
+        assert!(!path.exists());
     }
 
     #[test]
