@@ -331,6 +331,123 @@ fn check_shm() -> Finding {
     f
 }
 
+/// One file or directory of this user's iceoryx2 domain, as `hil doctor` grades it.
+#[derive(Debug, Clone)]
+pub struct DomainEntry {
+    /// Where it is.
+    pub path: String,
+    /// Owner.
+    pub uid: u32,
+    /// Permission bits (mode & 0o7777).
+    pub mode: u32,
+    /// A directory (the root and its folders must be 0700 or tighter).
+    pub dir: bool,
+    /// A symlink (never expected in the domain).
+    pub symlink: bool,
+    /// In /dev/shm (one folder for all users) rather than under the private root.
+    pub shared: bool,
+}
+
+/// Grades this user's iceoryx2 domain: the root and every entry under it, and every file in
+/// /dev/shm carrying this user's prefix. FAIL for an entry owned by another uid (a squatted
+/// name), a symlink, a root open to group or others, or a file in /dev/shm they may write;
+/// WARN for a file in /dev/shm they may read. Entries under a private root are out of others'
+/// reach whatever their own mode (iceoryx2 makes its folders there 0750).
+pub fn grade_domain(root: &str, entries: &[DomainEntry], uid: u32) -> Finding {
+    let mut fails = Vec::new();
+    let mut warns = Vec::new();
+    for e in entries {
+        let is_root = e.path == root;
+        if e.uid != uid {
+            fails.push(format!("{} owned by uid {} (squatted?)", e.path, e.uid));
+        } else if e.symlink {
+            fails.push(format!("{} is a symlink", e.path));
+        } else if (is_root && e.mode & 0o077 != 0) || (e.shared && e.mode & 0o022 != 0) {
+            fails.push(format!("{} mode {:04o}", e.path, e.mode));
+        } else if e.shared && e.mode & 0o044 != 0 {
+            warns.push(format!("{} mode {:04o}", e.path, e.mode));
+        }
+    }
+    let n = entries.len();
+    let (grade, found) = if !fails.is_empty() {
+        (
+            Grade::Fail,
+            format!(
+                "{} of {n} entries of {root} and /dev/shm not private: {}",
+                fails.len(),
+                fails.iter().take(4).cloned().collect::<Vec<_>>().join("; ")
+            ),
+        )
+    } else if !warns.is_empty() {
+        (
+            Grade::Warn,
+            format!(
+                "{} of {n} entries readable by others: {}",
+                warns.len(),
+                warns.iter().take(4).cloned().collect::<Vec<_>>().join("; ")
+            ),
+        )
+    } else {
+        (
+            Grade::Ok,
+            format!("{root} and this user's {n} iceoryx2 entries are private (0700/0600, own uid)"),
+        )
+    };
+    finding(
+        "shm_domain",
+        grade,
+        found,
+        "stop this user's runs, then remove the entries named (as their owner, or as root for \
+         another user's squatted names); hil recreates the root 0700",
+    )
+}
+
+fn domain_entry(p: &std::path::Path, shared: bool) -> Option<DomainEntry> {
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::symlink_metadata(p).ok()?;
+    Some(DomainEntry {
+        path: p.display().to_string(),
+        uid: m.uid(),
+        mode: m.mode() & 0o7777,
+        dir: m.file_type().is_dir(),
+        symlink: m.file_type().is_symlink(),
+        shared,
+    })
+}
+
+fn check_domain() -> Finding {
+    // SAFETY: getuid has no failure mode.
+    let uid = unsafe { libc::getuid() };
+    let root = shm_transport::user_root_path();
+    let mut entries = Vec::new();
+    fn walk(p: &std::path::Path, out: &mut Vec<DomainEntry>) {
+        let Some(e) = domain_entry(p, false) else {
+            return;
+        };
+        let descend = e.dir && !e.symlink;
+        out.push(e);
+        if descend {
+            if let Ok(rd) = std::fs::read_dir(p) {
+                for c in rd.flatten() {
+                    walk(&c.path(), out);
+                }
+            }
+        }
+    }
+    if root.exists() || std::fs::symlink_metadata(&root).is_ok() {
+        walk(&root, &mut entries);
+    }
+    let prefix = shm_transport::user_prefix();
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for c in rd.flatten() {
+            if c.file_name().to_string_lossy().starts_with(&prefix) {
+                entries.extend(domain_entry(&c.path(), true));
+            }
+        }
+    }
+    grade_domain(&root.display().to_string(), &entries, uid)
+}
+
 /// Lists iceoryx2 nodes and grades the dead ones; removes them when `clean`.
 fn check_stale_nodes(clean: bool) -> Finding {
     use iceoryx2::prelude::*;
@@ -347,21 +464,30 @@ fn check_stale_nodes(clean: bool) -> Finding {
             )
         }
     };
-    let listed = Node::<ipc::Service>::list(config, |state| {
-        match state {
-            NodeState::Alive(_) => alive += 1,
-            NodeState::Dead(view) => {
-                dead += 1;
-                if clean {
-                    match view.try_remove_stale_resources() {
-                        Ok(()) => cleaned += 1,
-                        Err(_) => failed += 1,
+    // The plain per-user prefix and every run prefix with resources left.
+    let mut configs = vec![config];
+    for p in shm_transport::userconf::run_prefixes_in_use() {
+        if let Ok(c) = shm_transport::userconf::config_for_prefix(&p) {
+            configs.push(c);
+        }
+    }
+    let listed = configs.iter().try_for_each(|config| {
+        Node::<ipc::Service>::list(config, |state| {
+            match state {
+                NodeState::Alive(_) => alive += 1,
+                NodeState::Dead(view) => {
+                    dead += 1;
+                    if clean {
+                        match view.try_remove_stale_resources() {
+                            Ok(()) => cleaned += 1,
+                            Err(_) => failed += 1,
+                        }
                     }
                 }
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => other += 1,
             }
-            NodeState::Inaccessible(_) | NodeState::Undefined(_) => other += 1,
-        }
-        CallbackProgression::Continue
+            CallbackProgression::Continue
+        })
     });
     if let Err(e) = listed {
         return finding(
@@ -452,6 +578,7 @@ pub fn findings(clean: bool) -> Vec<Finding> {
         check_sched_fifo(),
         check_mlock(),
         check_shm(),
+        check_domain(),
         check_stale_nodes(clean),
         check_virtualisation(
             &std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default(),
@@ -528,6 +655,48 @@ mod tests {
             check_isolated("1", "isolcpus=1 nohz_full=1", 2).grade,
             Grade::Ok
         );
+    }
+
+    fn entry(path: &str, uid: u32, mode: u32, dir: bool) -> DomainEntry {
+        DomainEntry {
+            path: path.into(),
+            uid,
+            mode,
+            dir,
+            symlink: false,
+            shared: path.starts_with("/dev/shm"),
+        }
+    }
+
+    #[test]
+    fn the_domain_fails_on_a_foreign_owner_an_open_mode_or_a_symlink() {
+        let ok = [
+            entry("/tmp/iceoryx2-7", 7, 0o700, true),
+            entry("/dev/shm/iox2_7_r0123456789abcdef_x", 7, 0o600, false),
+        ];
+        assert_eq!(grade_domain("/tmp/iceoryx2-7", &ok, 7).grade, Grade::Ok);
+        let squat = [entry("/dev/shm/iox2_7_x.global_mgmt", 1001, 0o666, false)];
+        let f = grade_domain("/tmp/iceoryx2-7", &squat, 7);
+        assert_eq!(f.grade, Grade::Fail);
+        assert!(f.found.contains("owned by uid 1001"), "{}", f.found);
+        let open_root = [entry("/tmp/iceoryx2-7", 7, 0o755, true)];
+        assert_eq!(
+            grade_domain("/tmp/iceoryx2-7", &open_root, 7).grade,
+            Grade::Fail
+        );
+        // iceoryx2's own 0750 folders inside a private root are out of others' reach.
+        let inner = [
+            entry("/tmp/iceoryx2-7", 7, 0o700, true),
+            entry("/tmp/iceoryx2-7/nodes", 7, 0o750, true),
+        ];
+        assert_eq!(grade_domain("/tmp/iceoryx2-7", &inner, 7).grade, Grade::Ok);
+        let writable = [entry("/dev/shm/iox2_7_x", 7, 0o666, false)];
+        assert_eq!(grade_domain("r", &writable, 7).grade, Grade::Fail);
+        let readable = [entry("/dev/shm/iox2_7_x", 7, 0o644, false)];
+        assert_eq!(grade_domain("r", &readable, 7).grade, Grade::Warn);
+        let mut link = entry("/tmp/iceoryx2-7/runs", 7, 0o777, false);
+        link.symlink = true;
+        assert_eq!(grade_domain("r", &[link], 7).grade, Grade::Fail);
     }
 
     #[test]
