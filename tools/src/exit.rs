@@ -24,7 +24,11 @@ impl std::error::Error for BadInput {}
 
 /// Prints the error with its whole context chain and chooses the exit code.
 pub fn report(e: &anyhow::Error) -> ExitCode {
-    eprintln!("error: {e:#}");
+    // Never panics on a closed stderr (a terminal gone with SIGHUP).
+    {
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), "error: {e:#}");
+    }
     if e.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) {
         ExitCode::from(BAD_INPUT)
     } else {

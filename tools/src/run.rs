@@ -36,6 +36,17 @@ use shm_transport::WaitChoice;
 
 use crate::BadInput;
 
+/// Prints a line on stdout, never panicking: once the terminal is gone (SIGHUP, a closed pipe)
+/// the run still finishes its summary and trace and exits with its own code.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
+    }};
+}
+
+use shm_transport::say;
+
 /// Exit code of a child interrupted by SIGINT/SIGTERM/SIGHUP (it wrote its summary).
 const EXIT_INTERRUPTED: u8 = 130;
 
@@ -566,7 +577,7 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
 
 /// One screen for people.
 pub fn print_human(s: &RunSummary, out: &Path) {
-    println!(
+    out!(
         "run {} ({}, {}, {}, wait {})",
         s.run_id,
         s.transport.as_str(),
@@ -574,11 +585,18 @@ pub fn print_human(s: &RunSummary, out: &Path) {
         s.strategy_name(),
         s.wait.as_str()
     );
-    println!(
+    out!(
         "  cycle {} [{:.0} s, {:.0} s]: {} of {} steps in {:.3} s ({:.0} steps/s); {}",
-        s.cycle, s.t0_s, s.t1_s, s.steps, s.total_steps, s.wall_s, s.steps_per_s, s.exit_reason
+        s.cycle,
+        s.t0_s,
+        s.t1_s,
+        s.steps,
+        s.total_steps,
+        s.wall_s,
+        s.steps_per_s,
+        s.exit_reason
     );
-    println!(
+    out!(
         "  fuel {:.1} g ({:.2} L/100 km), SOC-corrected {:.1} g ({:.2} L/100 km), distance {:.3} km",
         s.fuel_g,
         s.fuel_l_per_100km,
@@ -586,24 +604,33 @@ pub fn print_human(s: &RunSummary, out: &Path) {
         s.fuel_soc_corrected_l_per_100km,
         s.distance_km
     );
-    println!(
+    out!(
         "  SOC {:.4} -> {:.4}; shifts {}, mode changes {}, slip events {}",
-        s.soc_start, s.soc_end, s.shifts, s.mode_changes, s.slip_events
+        s.soc_start,
+        s.soc_end,
+        s.shifts,
+        s.mode_changes,
+        s.slip_events
     );
-    println!(
+    out!(
         "  speed error up to {:.2} km/h, {:.3} s outside EPA's +-2 mph / +-1 s band",
-        s.speed_error_max_kmh, s.out_of_band_s
+        s.speed_error_max_kmh,
+        s.out_of_band_s
     );
-    println!(
+    out!(
         "  late commands {}, rejected {}, fail-safe steps {}",
         s.late_commands,
         s.rejected_commands.total(),
         s.failsafe_steps
     );
     for (name, f) in &s.latency {
-        println!(
+        out!(
             "  {name}: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.1} us ({} samples)",
-            f.p50_us, f.p99_us, f.p999_us, f.max_us, f.count
+            f.p50_us,
+            f.p99_us,
+            f.p999_us,
+            f.max_us,
+            f.count
         );
     }
     if !s.energy_j.is_empty() {
@@ -612,10 +639,10 @@ pub fn print_human(s: &RunSummary, out: &Path) {
             .iter()
             .map(|(k, v)| format!("{k} {:.1} kJ", v / J_PER_KJ))
             .collect();
-        println!("  energy: {}", parts.join(", "));
+        out!("  energy: {}", parts.join(", "));
     }
-    println!("  digest {}", s.trace_digest);
-    println!("  run directory {}", out.display());
+    out!("  digest {}", s.trace_digest);
+    out!("  run directory {}", out.display());
 }
 
 /// Runs the subcommand.
@@ -650,25 +677,26 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     };
     match &summary {
         Some(s) if args.json => {
-            println!("{}", serde_json::to_string_pretty(s)?);
+            out!("{}", serde_json::to_string_pretty(s)?);
         }
         Some(s) => print_human(s, &out),
         None => {}
     }
     for p in &problems {
-        eprintln!("hil run: {p}");
+        say!("hil run: {p}");
     }
     if let Some(s) = &summary {
         if !s.exit_reason.is_completed() {
-            eprintln!("hil run: {}: {}", s.exit_reason, s.exit_detail);
+            say!("hil run: {}: {}", s.exit_reason, s.exit_detail);
         } else if s.trace_rows_dropped > 0 {
-            eprintln!(
+            say!(
                 "hil run: warning: completed, but {} trace rows were dropped ({})",
-                s.trace_rows_dropped, s.exit_detail
+                s.trace_rows_dropped,
+                s.exit_detail
             );
         }
     } else {
-        eprintln!(
+        say!(
             "hil run: no summary at {} (see the messages above)",
             out.join("summary.json").display()
         );
