@@ -94,6 +94,20 @@ fn kill_pid(pid: u32, sig: i32) {
     }
 }
 
+/// Waits until the run in `out` has stepped: its trace holds more than `bytes` (a loaded host
+/// can take seconds to start the two processes, so a fixed sleep may catch step 0).
+fn wait_for_trace(out: &Path, bytes: u64) {
+    let end = Instant::now() + Duration::from_secs(30);
+    while std::fs::metadata(out.join("trace.csv")).map_or(0, |m| m.len()) <= bytes {
+        assert!(
+            Instant::now() < end,
+            "no trace rows in {} within 30 s",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Every row of the trace has the header's number of fields; returns the row count.
 fn complete_rows(path: &Path) -> u64 {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -155,7 +169,7 @@ fn sigkill_of_hil_run_takes_plant_and_controller_down_with_summary_and_trace() {
     ]);
     wait_for_process("hil-plant", &id, Duration::from_secs(10));
     wait_for_process("hil-controller", &id, Duration::from_secs(10));
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_trace(&out, 256 * 1024);
     signal(&hil, libc::SIGKILL);
     let status = wait_timeout(&mut hil, Duration::from_secs(5)).expect("hil run killed");
     assert_eq!(status.code(), None, "killed by a signal");
@@ -181,7 +195,7 @@ fn sighup_to_hil_run_writes_the_summary_and_trace_and_leaves_no_process() {
         out.to_str().unwrap(),
     ]);
     wait_for_process("hil-plant", &id, Duration::from_secs(10));
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_trace(&out, 256 * 1024);
     signal(&hil, libc::SIGHUP);
     let status = wait_timeout(&mut hil, Duration::from_secs(20)).expect("hil run exits");
     let err = stderr_of(&mut hil);
@@ -297,4 +311,32 @@ fn a_run_id_in_use_is_refused_at_once_naming_the_live_pids() {
     assert_eq!(s(&sm, "exit_reason"), "interrupted:SIGINT");
     assert_eq!(u(&sm["failsafe"], "episodes"), 0);
     assert_eq!(u(&sm, "stale_commands"), 0);
+}
+
+#[test]
+fn hil_run_with_its_stdout_and_stderr_closed_finishes_the_run_without_panicking() {
+    // A terminal that went away: both of hil run's output streams are pipes whose read ends
+    // are closed before it prints anything, so each write fails with EPIPE.
+    let _g = serial();
+    let dir = scratch("sv-closed-out");
+    let out = dir.join("run");
+    for transport in ["in-process", "shm"] {
+        let id = run_id(&format!("sv-closed-{transport}"));
+        let mut child = Command::new(bin("hil"))
+            .args(["run", "--duration", "2", "--transport", transport])
+            .args(["--run-id", &id, "--out"])
+            .arg(&out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn hil run");
+        drop(child.stdout.take());
+        drop(child.stderr.take());
+        let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("hil run exits");
+        // 101 is Rust's exit code for a panic.
+        assert_eq!(status.code(), Some(0), "{transport}: {status}");
+        let sm = read_summary(&out);
+        assert_eq!(s(&sm, "exit_reason"), "completed", "{transport}");
+        assert!(out.join("trace.csv").is_file(), "{transport}");
+    }
 }
