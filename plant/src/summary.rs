@@ -69,6 +69,8 @@ pub enum WaitUsed {
     Yield,
     /// Blocking on an iceoryx2 event.
     Event,
+    /// Sleep until shortly before the sample is due, bounded spin, then block.
+    Hybrid,
 }
 
 impl WaitUsed {
@@ -79,6 +81,7 @@ impl WaitUsed {
             Self::Spin => "spin",
             Self::Yield => "yield",
             Self::Event => "event",
+            Self::Hybrid => "hybrid",
         }
     }
 }
@@ -89,6 +92,7 @@ impl From<shm_transport::WaitStrategy> for WaitUsed {
             shm_transport::WaitStrategy::Spin => Self::Spin,
             shm_transport::WaitStrategy::Yield => Self::Yield,
             shm_transport::WaitStrategy::Event => Self::Event,
+            shm_transport::WaitStrategy::Hybrid => Self::Hybrid,
         }
     }
 }
@@ -269,6 +273,31 @@ pub struct RunInfo {
     pub overruns: u64,
     /// Longest run of consecutive overrunning steps.
     pub longest_overrun_run: u64,
+    /// CPU time (user + system) of the plant process over the stepping loop, s.
+    pub cpu_s: f64,
+    /// CPU time of the plant process over its whole life up to the loop's end, s.
+    pub cpu_process_s: f64,
+}
+
+/// CPU use of the run's processes against the stepping loop's wall time (getrusage, read
+/// around the loop, never in a step).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CpuUse {
+    /// CPU time of the plant process over the loop, s (in process: plant and controller
+    /// together; over shm it includes the plant's trace-writer thread).
+    pub plant_s: f64,
+    /// CPU time of the plant process over its whole life, s (for the controller's share).
+    #[serde(default)]
+    pub plant_process_s: f64,
+    /// `plant_s` over the loop's wall time, percent of one core.
+    pub plant_pct: f64,
+    /// CPU time of the controller process over its whole life (start-up included, a few
+    /// ms), s; over shm, filled by `hil run` once both processes are reaped.
+    #[serde(default)]
+    pub controller_s: Option<f64>,
+    /// `controller_s` over the loop's wall time, percent of one core.
+    #[serde(default)]
+    pub controller_pct: Option<f64>,
 }
 
 /// summary.json. The first keys are the contract scripts read; the rest is detail.
@@ -375,6 +404,9 @@ pub struct RunSummary {
     /// +-1 s), s: greater than 0 when the vehicle could not follow the cycle.
     #[serde(default)]
     pub out_of_band_s: f64,
+    /// CPU use of the plant (and, over shm, the controller) process.
+    #[serde(default)]
+    pub cpu: CpuUse,
 }
 
 impl RunSummary {

@@ -7,6 +7,7 @@
 //! sent before the peer's subscriber exists is dropped, so both sides wait for the peer's ports
 //! ([`Duplex::wait_for_peer`]) before step 0, and every sample is matched on `header.step`.
 
+use std::cell::Cell;
 use std::fmt::Debug;
 use std::time::Duration;
 
@@ -26,6 +27,7 @@ use crate::userconf::{
     remove_dead_run_prefix_files, remove_prefix_files, run_prefixes_in_use, user_config,
     JOIN_TIMEOUT,
 };
+use crate::wake::WakeFlags;
 use crate::{TransportError, WaitStrategy};
 
 /// Attempts of `open_or_create` before giving up: a crashed run can leave a half-made service
@@ -38,6 +40,23 @@ const OPEN_BACKOFF_MAX: Duration = Duration::from_millis(100);
 const SUBSCRIBER_BUFFER: usize = 4;
 /// How often a blocked wait looks at the termination flag.
 const WAIT_SLICE_NS: u64 = 10_000_000;
+/// Hybrid wait: bounds of the spin before blocking, ns. The budget doubles after a sample
+/// caught while spinning and halves after a spin that ended in a block, so a peer on another
+/// core is met by polling and a peer that is descheduled, stopped or on this core costs at most
+/// the floor per wait.
+const SPIN_MIN_NS: u64 = 2_000;
+const SPIN_MAX_NS: u64 = 50_000;
+/// Hybrid wait: bounds of the guard before a predicted arrival, ns. The process sleeps until
+/// the predicted arrival minus the guard, then spins; the guard follows the measured jitter of
+/// arrivals and the lateness of this process's own wake-ups.
+const GUARD_MIN_NS: u64 = 20_000;
+const GUARD_MAX_NS: u64 = 500_000;
+/// Hybrid wait: intervals between arrivals longer than this are gaps, not a rhythm, ns.
+const MAX_RHYTHM_NS: u64 = 5_000_000;
+/// Hybrid wait: a sleep shorter than this before the guard is not worth a timed wait, ns.
+const MIN_SLEEP_NS: u64 = 100_000;
+/// Weight of a new observation in the hybrid wait's running means (1/8).
+const EWMA_SHIFT: u32 = 3;
 /// Polls between two clock reads while polling a subscriber.
 const POLLS_PER_CLOCK_READ: u32 = 16;
 
@@ -124,6 +143,13 @@ impl Side {
             Self::Controller => "controller",
         }
     }
+
+    fn peer(self) -> Self {
+        match self {
+            Self::Plant => Self::Controller,
+            Self::Controller => Self::Plant,
+        }
+    }
 }
 
 /// One side's ports: publish `Tx`, receive `Rx`, notify after a send, block on the peer's
@@ -138,6 +164,14 @@ pub struct Duplex<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend +
     listener: Option<Listener<ipc::Service>>,
     notify_peer: bool,
     wait: WaitStrategy,
+    /// Hybrid wait state (see [`WaitStrategy::Hybrid`]).
+    adapt: Adapt,
+    /// This side.
+    side: Side,
+    /// The listener's socket (-1 without a listener), polled with a precise timeout.
+    listener_fd: i32,
+    /// The run's "about to block" flags: a send notifies only a peer that blocks.
+    wake: WakeFlags,
     /// The run whose prefix this side published (the plant), withdrawn when it is dropped.
     published_run: Option<String>,
     /// The run's shared-memory prefix.
@@ -155,6 +189,89 @@ impl<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> Dro
             // The run's node counter: read only when a node is created, so it can go now
             // (a peer still running keeps its node); it would otherwise stay in /dev/shm.
             crate::userconf::remove_global_mgmt(&self.prefix);
+        }
+    }
+}
+
+/// What a hybrid wait has learnt of its peer's rhythm; all times CLOCK_MONOTONIC ns.
+#[derive(Debug, Default)]
+struct Adapt {
+    /// Spin budget before blocking.
+    spin_ns: Cell<u64>,
+    /// Last arrival seen.
+    last_arrival: Cell<u64>,
+    /// Running mean of the interval between arrivals.
+    interval: Cell<u64>,
+    /// Running mean of |arrival - prediction|.
+    jitter: Cell<u64>,
+    /// Running mean of how late this process's timed sleeps wake.
+    late: Cell<u64>,
+    /// Waits that ended by spinning, and by blocking (for the CPU-use picture).
+    spun: Cell<u64>,
+    blocked: Cell<u64>,
+}
+
+fn ewma(c: &Cell<u64>, x: u64) {
+    let m = c.get();
+    c.set(if m == 0 {
+        x
+    } else {
+        (m - (m >> EWMA_SHIFT)) + (x >> EWMA_SHIFT)
+    });
+}
+
+impl Adapt {
+    fn new() -> Self {
+        let a = Self::default();
+        a.spin_ns.set(SPIN_MAX_NS);
+        a
+    }
+
+    /// When the next sample is expected (0: no rhythm known yet).
+    fn predicted(&self) -> u64 {
+        let (last, iv) = (self.last_arrival.get(), self.interval.get());
+        if last == 0 || iv == 0 {
+            0
+        } else {
+            last + iv
+        }
+    }
+
+    /// The sample was already there when a sleep before its predicted arrival ended: the peer
+    /// is faster than the rhythm learnt, so forget it (the next waits spin and learn anew).
+    fn overslept(&self) {
+        self.interval.set(0);
+        self.last_arrival.set(0);
+    }
+
+    fn guard(&self) -> u64 {
+        (2 * self.late.get() + 4 * self.jitter.get() + GUARD_MIN_NS)
+            .clamp(GUARD_MIN_NS, GUARD_MAX_NS)
+    }
+
+    /// A sample was found at `t`, while spinning (`spun`) or after blocking.
+    fn arrived(&self, t: u64, spun: bool) {
+        let p = self.predicted();
+        if p != 0 {
+            ewma(&self.jitter, t.abs_diff(p));
+        }
+        let last = self.last_arrival.get();
+        if last != 0 && t > last {
+            if t - last > MAX_RHYTHM_NS {
+                // A gap (a stall, a pause), not a rhythm.
+                self.interval.set(0);
+            } else {
+                ewma(&self.interval, t - last);
+            }
+        }
+        self.last_arrival.set(t);
+        let s = self.spin_ns.get();
+        if spun {
+            self.spun.set(self.spun.get() + 1);
+            self.spin_ns.set((s * 2).min(SPIN_MAX_NS));
+        } else {
+            self.blocked.set(self.blocked.get() + 1);
+            self.spin_ns.set((s / 2).max(SPIN_MIN_NS));
         }
     }
 }
@@ -239,6 +356,11 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             Side::Plant => (create_run_config(run_id)?, Some(run_id.to_string())),
             Side::Controller => (join_run_config(run_id, JOIN_TIMEOUT)?, None),
         };
+        let prefix = config.global.prefix.to_string();
+        let wake = match side {
+            Side::Plant => WakeFlags::create(&prefix)?,
+            Side::Controller => retry("wake flags", || WakeFlags::open(&prefix))?,
+        };
         let node = retry("node", || {
             NodeBuilder::new()
                 .name(&node_name)
@@ -256,7 +378,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         let tx_event = open_event(&node, tx.1)?;
         let rx_event = open_event(&node, rx.1)?;
         let listener = match wait {
-            WaitStrategy::Event => Some(
+            WaitStrategy::Event | WaitStrategy::Hybrid => Some(
                 rx_event
                     .listener_builder()
                     .create()
@@ -287,6 +409,10 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             .notifier_builder()
             .create()
             .map_err(|e| TransportError::Port(format!("notifier on '{}': {e:?}", tx.1)))?;
+        // SAFETY: the descriptor stays valid as long as the listener, which this owns.
+        let listener_fd = listener
+            .as_ref()
+            .map_or(-1, |l| unsafe { l.file_descriptor().native_handle() });
         Ok(Self {
             tx_service,
             rx_service,
@@ -297,8 +423,12 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             listener,
             notify_peer: false,
             wait,
+            adapt: Adapt::new(),
+            side,
+            listener_fd,
+            wake,
             published_run,
-            prefix: config.global.prefix.to_string(),
+            prefix,
             node,
         })
     }
@@ -346,7 +476,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             .write_payload(value)
             .send()
             .map_err(|e| TransportError::Send(format!("{e:?}")))?;
-        if self.notify_peer {
+        if self.notify_peer && self.wake.is_blocking(self.side.peer()) {
             self.notifier
                 .notify()
                 .map_err(|e| TransportError::Send(format!("notify: {e:?}")))?;
@@ -392,37 +522,149 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                     }
                 }
             }
-            WaitStrategy::Event => loop {
-                if self.has_samples()? {
-                    return Ok(Wait::Ready);
-                }
-                let now = now_ns();
-                if now >= deadline_ns {
-                    return Ok(Wait::Timeout);
+            WaitStrategy::Event => self.block_until(deadline_ns),
+            WaitStrategy::Hybrid => self.wait_hybrid(deadline_ns),
+        }
+    }
+
+    /// Hybrid wait: sleep (clock_nanosleep, absolute) until shortly before the predicted
+    /// arrival, spin for the adaptive budget (at least until a guard past the prediction), then
+    /// block on the event until the deadline. Never spins longer than a bounded time whatever
+    /// the peer does.
+    fn wait_hybrid(&self, deadline_ns: u64) -> Result<Wait, TransportError> {
+        let a = &self.adapt;
+        if self.has_samples()? {
+            a.arrived(now_ns(), true);
+            return Ok(Wait::Ready);
+        }
+        let now = now_ns();
+        let predicted = a.predicted();
+        let guard = a.guard();
+        // Sleep only when the sample is far enough off for a timed sleep to pay: the plant,
+        // waiting right after its publication for the answer, always spins; the controller,
+        // between 1 ms ticks, sleeps most of the period.
+        if predicted > now + guard + MIN_SLEEP_NS {
+            let until = (predicted - guard).min(deadline_ns);
+            // A plain precise sleep: waking on the sample's notification instead was measured
+            // worse (the wake-up through the event costs 30-50 us and skews the rhythm learnt).
+            crate::clock::sleep_until_ns(until, || termination_signal().is_some());
+            if termination_signal().is_some() {
+                return Ok(Wait::Interrupted);
+            }
+            let woke = now_ns();
+            ewma(&a.late, woke.saturating_sub(until));
+            if self.has_samples()? {
+                // It arrived while this process was waking: the rhythm is faster than learnt.
+                a.overslept();
+                return Ok(Wait::Ready);
+            }
+            if woke >= deadline_ns {
+                return Ok(if self.has_samples()? {
+                    Wait::Ready
+                } else {
+                    Wait::Timeout
+                });
+            }
+        }
+        // Spin the adaptive budget, and with a known rhythm at least until the guard past the
+        // predicted arrival (the sleep above ended a guard before it).
+        let mut spin_end = now_ns().saturating_add(a.spin_ns.get());
+        if predicted != 0 {
+            spin_end = spin_end.max(predicted.saturating_add(guard));
+        }
+        let spin_end = spin_end
+            .min(now_ns().saturating_add(2 * GUARD_MAX_NS))
+            .min(deadline_ns);
+        let mut polls = 0u32;
+        loop {
+            if self.has_samples()? {
+                a.arrived(now_ns(), true);
+                return Ok(Wait::Ready);
+            }
+            polls += 1;
+            if polls == POLLS_PER_CLOCK_READ {
+                polls = 0;
+                if now_ns() >= spin_end {
+                    break;
                 }
                 if termination_signal().is_some() {
                     return Ok(Wait::Interrupted);
                 }
-                let slice = (deadline_ns - now).min(WAIT_SLICE_NS);
-                let listener = self
-                    .listener
-                    .as_ref()
-                    .ok_or_else(|| TransportError::Receive("event wait without listener".into()))?;
-                // EINTR is not a transport fault: Linux fails epoll and futex waits with it after
-                // the process was stopped (SIGSTOP, a debugger, a frozen cgroup) and continued,
-                // even without a handler. The loop head re-checks samples, the deadline and a real
-                // termination request, so an interrupted wait just waits again.
-                match listener.timed_wait(|_| {}, Duration::from_nanos(slice)) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(e) => return Err(TransportError::Receive(format!("event wait: {e:?}"))),
+            }
+            std::hint::spin_loop();
+        }
+        // The spin missed it: block until it comes or the deadline passes.
+        match self.block_until(deadline_ns)? {
+            Wait::Ready => {
+                a.arrived(now_ns(), false);
+                Ok(Wait::Ready)
+            }
+            w => Ok(w),
+        }
+    }
+
+    /// Hybrid waits so far that met the sample while spinning, and that blocked for it.
+    pub fn hybrid_counts(&self) -> (u64, u64) {
+        (self.adapt.spun.get(), self.adapt.blocked.get())
+    }
+
+    /// Blocks on the peer's notifications until a sample is queued or `deadline_ns` passes.
+    fn block_until(&self, deadline_ns: u64) -> Result<Wait, TransportError> {
+        // Raised before the first look for a sample: a sender that publishes after this look
+        // sees the flag and notifies (see crate::wake).
+        self.wake.set_blocking(self.side, true);
+        let r = self.block_until_flagged(deadline_ns);
+        self.wake.set_blocking(self.side, false);
+        r
+    }
+
+    fn block_until_flagged(&self, deadline_ns: u64) -> Result<Wait, TransportError> {
+        loop {
+            if self.has_samples()? {
+                return Ok(Wait::Ready);
+            }
+            let now = now_ns();
+            if now >= deadline_ns {
+                return Ok(Wait::Timeout);
+            }
+            if termination_signal().is_some() {
+                return Ok(Wait::Interrupted);
+            }
+            let slice = (deadline_ns - now).min(WAIT_SLICE_NS);
+            let listener = self
+                .listener
+                .as_ref()
+                .ok_or_else(|| TransportError::Receive("event wait without listener".into()))?;
+            // Wait for the listener's socket to become readable with ppoll, whose timeout is a
+            // high-resolution timer: iceoryx2's own timed wait uses a socket receive timeout,
+            // which the kernel rounds up to whole jiffies (a 1 ms wait can last 8 ms).
+            // EINTR is not a transport fault: Linux fails such waits with it after the process
+            // was stopped (SIGSTOP, a debugger, a frozen cgroup) and continued, even without a
+            // handler. The loop head re-checks samples, the deadline and a real termination
+            // request, so an interrupted wait just waits again.
+            let mut pfd = libc::pollfd {
+                fd: self.listener_fd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            let ts = libc::timespec {
+                tv_sec: (slice / 1_000_000_000) as libc::time_t,
+                tv_nsec: (slice % 1_000_000_000) as libc::c_long,
+            };
+            // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+            let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+            if rc < 0 {
+                let e = std::io::Error::last_os_error();
+                if e.raw_os_error() != Some(libc::EINTR) {
+                    return Err(TransportError::Receive(format!("event wait: {e}")));
                 }
-                // Drain notifications that arrived meanwhile, so that a stale one does not wake
-                // the next wait for nothing.
-                match listener.try_wait(|_| {}) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(e) => return Err(TransportError::Receive(format!("event drain: {e:?}"))),
-                }
-            },
+            }
+            // Drain notifications that arrived meanwhile, so that a stale one does not wake
+            // the next wait for nothing.
+            match listener.try_wait(|_| {}) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(TransportError::Receive(format!("event drain: {e:?}"))),
+            }
         }
     }
 
@@ -449,7 +691,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
                 }
                 Ok(None)
             }
-            WaitStrategy::Event => match self.wait_until(deadline_ns)? {
+            WaitStrategy::Event | WaitStrategy::Hybrid => match self.wait_until(deadline_ns)? {
                 Wait::Ready => Ok(None),
                 w => Ok(Some(w)),
             },

@@ -17,6 +17,7 @@ pub mod runlock;
 pub mod signal;
 pub mod userconf;
 mod wait;
+pub mod wake;
 
 pub use endpoint::{
     cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,

@@ -413,7 +413,8 @@ pub fn remove_global_mgmt(prefix: &str) -> usize {
     n
 }
 
-/// Removes prefix files under `<root>/runs` whose plant is no longer alive.
+/// Removes prefix files under `<root>/runs` whose plant is no longer alive, and wake-flag
+/// files of prefixes no live plant publishes.
 pub fn remove_dead_run_prefix_files() -> usize {
     let Ok(rd) = std::fs::read_dir(runs_dir()) else {
         return 0;
@@ -421,6 +422,16 @@ pub fn remove_dead_run_prefix_files() -> usize {
     let mut n = 0;
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(prefix) = name.strip_suffix(".wake") {
+            // A dead run's wake flags: no live plant publishes that prefix.
+            if is_run_prefix(prefix)
+                && !live_run_prefix_set().iter().any(|p| p == prefix)
+                && std::fs::remove_file(e.path()).is_ok()
+            {
+                n += 1;
+            }
+            continue;
+        }
         if !name.ends_with(".prefix") {
             continue;
         }

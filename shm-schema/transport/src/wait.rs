@@ -17,6 +17,11 @@ pub enum WaitStrategy {
     Yield,
     /// Block on the paired iceoryx2 event service; the peer notifies after each send.
     Event,
+    /// Sleep on the event until shortly before the sample is due (predicted from the peer's
+    /// rhythm, with a guard that follows the measured jitter), spin for a bounded, adaptive
+    /// budget, then block. Fast when the peer answers from another core, idle between real-time
+    /// ticks, and never spinning without end when the peer is stopped or shares the core.
+    Hybrid,
 }
 
 impl WaitStrategy {
@@ -26,6 +31,7 @@ impl WaitStrategy {
             "spin" => Some(Self::Spin),
             "yield" => Some(Self::Yield),
             "event" => Some(Self::Event),
+            "hybrid" => Some(Self::Hybrid),
             _ => None,
         }
     }
@@ -36,6 +42,7 @@ impl WaitStrategy {
             Self::Spin => "spin",
             Self::Yield => "yield",
             Self::Event => "event",
+            Self::Hybrid => "hybrid",
         }
     }
 
@@ -52,11 +59,11 @@ impl fmt::Display for WaitStrategy {
     }
 }
 
-/// A wait strategy as a user chooses it: one of the three, or `auto` ([`choose`]).
+/// A wait strategy as a user chooses it: one of the four, or `auto` ([`choose`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum WaitChoice {
-    /// Event waits in real time, spin when pinned to distinct cores, otherwise yield.
+    /// Real time: event. Lockstep: spin when pinned to distinct cores, otherwise hybrid.
     #[default]
     Auto,
     /// Busy poll.
@@ -65,6 +72,8 @@ pub enum WaitChoice {
     Yield,
     /// Block on the paired iceoryx2 event service.
     Event,
+    /// Sleep until shortly before the sample is due, spin a bounded budget, then block.
+    Hybrid,
 }
 
 impl WaitChoice {
@@ -76,6 +85,7 @@ impl WaitChoice {
             Self::Spin => WaitStrategy::Spin,
             Self::Yield => WaitStrategy::Yield,
             Self::Event => WaitStrategy::Event,
+            Self::Hybrid => WaitStrategy::Hybrid,
         }
     }
 
@@ -86,6 +96,7 @@ impl WaitChoice {
             Self::Spin => "spin",
             Self::Yield => "yield",
             Self::Event => "event",
+            Self::Hybrid => "hybrid",
         }
     }
 }
@@ -96,19 +107,26 @@ impl From<WaitStrategy> for WaitChoice {
             WaitStrategy::Spin => Self::Spin,
             WaitStrategy::Yield => Self::Yield,
             WaitStrategy::Event => Self::Event,
+            WaitStrategy::Hybrid => Self::Hybrid,
         }
     }
 }
 
-/// The automatic choice: event waits when idling between real-time ticks, spin only when the two
-/// processes are pinned to distinct cores, otherwise the yield hand-off.
+/// The automatic choice. Real time: event waits (measured on this project's 2-vCPU host, 10 s
+/// slices: turnaround p99 75-90 us, 0-1 late commands, 2-4 % of a core for the controller;
+/// hybrid gave p50 7 us but a worse tail, 14-58 late commands, 13-15 %). Lockstep: spin when
+/// the two processes are pinned to distinct cores (a whole core each by design), otherwise
+/// hybrid: polling while the peer answers from another core, blocking when it is slow, stopped
+/// or shares the core. (A yield hand-off, the former lockstep default, collapses under load:
+/// every yield can hand a whole time slice to a busy process, and it burns a core while the
+/// peer is stopped.)
 pub fn choose(realtime: bool, pinned_distinct_cores: bool) -> WaitStrategy {
     if realtime {
         WaitStrategy::Event
     } else if pinned_distinct_cores {
         WaitStrategy::Spin
     } else {
-        WaitStrategy::Yield
+        WaitStrategy::Hybrid
     }
 }
 
@@ -118,7 +136,7 @@ mod tests {
 
     #[test]
     fn auto_choice_never_spins_unless_on_distinct_pinned_cores() {
-        assert_eq!(choose(false, false), WaitStrategy::Yield);
+        assert_eq!(choose(false, false), WaitStrategy::Hybrid);
         assert_eq!(choose(false, true), WaitStrategy::Spin);
         assert_eq!(choose(true, true), WaitStrategy::Event);
         assert_eq!(choose(true, false), WaitStrategy::Event);
@@ -126,7 +144,12 @@ mod tests {
 
     #[test]
     fn names_round_trip() {
-        for w in [WaitStrategy::Spin, WaitStrategy::Yield, WaitStrategy::Event] {
+        for w in [
+            WaitStrategy::Spin,
+            WaitStrategy::Yield,
+            WaitStrategy::Event,
+            WaitStrategy::Hybrid,
+        ] {
             assert_eq!(WaitStrategy::parse(w.as_str()), Some(w));
         }
         assert_eq!(WaitStrategy::parse("busy"), None);
