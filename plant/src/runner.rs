@@ -583,6 +583,17 @@ impl PlantRunner {
             soc_correction_g,
             speed_error_max_kmh: self.speed_error_max_kmh(),
             out_of_band_s: self.out_of_band_s(),
+            cpu: crate::summary::CpuUse {
+                plant_s: info.cpu_s,
+                plant_process_s: info.cpu_process_s,
+                plant_pct: if info.wall_s > 0.0 {
+                    100.0 * info.cpu_s / info.wall_s
+                } else {
+                    0.0
+                },
+                controller_s: None,
+                controller_pct: None,
+            },
         }
     }
 }

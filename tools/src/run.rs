@@ -501,9 +501,24 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     }
     let plant_status = plant_status.context("plant status")?;
     let ctrl_status = ctrl_status.context("controller status")?;
-    let summary = std::fs::read_to_string(&summary_path)
+    let mut summary = std::fs::read_to_string(&summary_path)
         .ok()
         .and_then(|s| serde_json::from_str::<RunSummary>(&s).ok());
+    // Both children are reaped: their CPU times are in RUSAGE_CHILDREN; the controller's is
+    // what the plant's own account leaves.
+    if let Some(s) = summary.as_mut() {
+        let ctrl_s = (closed_loop::children_cpu_s() - s.cpu.plant_process_s).max(0.0);
+        s.cpu.controller_s = Some(ctrl_s);
+        s.cpu.controller_pct = (s.wall_s > 0.0).then(|| 100.0 * ctrl_s / s.wall_s);
+        if let Err(e) = plant::output::write_atomic(&summary_path, |w| {
+            serde_json::to_writer_pretty(&mut *w, s).map_err(std::io::Error::other)?;
+            std::io::Write::write_all(w, b"\n")
+        }) {
+            problems.push(format!(
+                "adding the controller's CPU time to the summary: {e}"
+            ));
+        }
+    }
     let pc_code = plant_status.code();
     let cc_code = ctrl_status.code();
     if pc_code != Some(0) {

@@ -271,6 +271,8 @@ pub struct ClosedLoop {
     progress: Option<Arc<AtomicU64>>,
     started: bool,
     t_start: u64,
+    /// Process CPU time when stepping started, s.
+    cpu_start_s: f64,
     tick0: u64,
     last_good_ns: u64,
     silent_ns: u64,
@@ -376,6 +378,7 @@ impl ClosedLoop {
             progress: None,
             started: false,
             t_start: 0,
+            cpu_start_s: 0.0,
             tick0: 0,
             last_good_ns: 0,
             silent_ns: 0,
@@ -441,6 +444,7 @@ impl ClosedLoop {
         }
         self.started = true;
         self.t_start = now_ns();
+        self.cpu_start_s = process_cpu_s();
         // Real-time ticks start 2 ms after connection, so that the first deadline is ahead.
         self.tick0 = self.t_start + 2 * STEP_NS;
         self.last_good_ns = self.t_start;
@@ -695,12 +699,19 @@ impl ClosedLoop {
             hists,
             started,
             t_start,
+            cpu_start_s,
             stale,
             ended,
             ..
         } = self;
         info.wall_s = if started {
             (now_ns() - t_start) as f64 / 1e9
+        } else {
+            0.0
+        };
+        info.cpu_process_s = process_cpu_s();
+        info.cpu_s = if started {
+            (info.cpu_process_s - cpu_start_s).max(0.0)
         } else {
             0.0
         };
@@ -802,4 +813,24 @@ impl ClosedLoop {
             code,
         })
     }
+}
+
+/// CPU time (user + system) of this process so far, s. Read when the loop starts and ends.
+pub fn process_cpu_s() -> f64 {
+    rusage_s(libc::RUSAGE_SELF)
+}
+
+/// CPU time (user + system) of this process's reaped children so far, s.
+pub fn children_cpu_s() -> f64 {
+    rusage_s(libc::RUSAGE_CHILDREN)
+}
+
+fn rusage_s(who: libc::c_int) -> f64 {
+    // SAFETY: ru is plain data written by getrusage.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(who, &mut ru) } != 0 {
+        return 0.0;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
 }

@@ -27,9 +27,9 @@ use plant::runner::{RunnerInputs, RunnerSetup};
 use shm_schema::{ServiceNames, Strategy};
 
 pub use crate::core::{
-    validate_slice, ClosedLoop, LoopOptions, LoopOutcome, BUDGET_US, CONNECT_TIMEOUT_MS,
-    FAILSAFE_HOLD_MS, FINAL_SPIN_US, TRACE_CHANNEL_ROWS, TRACE_DECIMATION, TRACE_WRITER_DELAY_US,
-    WATCHDOG_MS,
+    children_cpu_s, process_cpu_s, validate_slice, ClosedLoop, LoopOptions, LoopOutcome, BUDGET_US,
+    CONNECT_TIMEOUT_MS, FAILSAFE_HOLD_MS, FINAL_SPIN_US, TRACE_CHANNEL_ROWS, TRACE_DECIMATION,
+    TRACE_WRITER_DELAY_US, WATCHDOG_MS,
 };
 pub use crate::link::{InProcessPeer, Link};
 pub use plant::runner::{ExitReason, Pacing, RunSummary, Transport, WaitUsed};
