@@ -259,7 +259,9 @@ fn a_second_user_runs_beside_root_cannot_block_its_names_and_a_squatted_root_is_
     let script = squat
         .iter()
         .map(|n| format!("printf 0123456789abcdef > /dev/shm/{n} 2>/dev/null; chmod 666 /dev/shm/{n} 2>/dev/null;"))
-        .collect::<String>();
+        .collect::<String>()
+        // A name that exists (root's own, still there) cannot be taken: counted below.
+        + " exit 0";
     let st = Command::new("runuser")
         .args(["-u", &user.name, "--", "sh", "-c", &script])
         .status()

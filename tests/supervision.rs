@@ -340,3 +340,51 @@ fn hil_run_with_its_stdout_and_stderr_closed_finishes_the_run_without_panicking(
         assert!(out.join("trace.csv").is_file(), "{transport}");
     }
 }
+
+/// User plus system CPU time of `pid` so far, s (from /proc/<pid>/stat).
+fn cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("stat");
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')').expect("comm") + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+    // SAFETY: sysconf has no memory effects.
+    ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64
+}
+
+#[test]
+fn a_controller_whose_plant_is_stopped_does_not_spin() {
+    // Lockstep with the default wait: while the plant is stopped the controller may poll for a
+    // bounded moment, then it must block.
+    let _g = serial();
+    let dir = scratch("sv-idle");
+    let id = run_id("sv-idle");
+    let out = dir.join("run");
+    let mut hil = spawn_hil_run(&[
+        "--run-id",
+        &id,
+        "--trace-decimation",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let plant = wait_for_process("hil-plant", &id, Duration::from_secs(10));
+    let ctrl = wait_for_process("hil-controller", &id, Duration::from_secs(10));
+    wait_for_trace(&out, 256 * 1024);
+    kill_pid(plant, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(100));
+    let before = cpu_s(ctrl);
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_s(ctrl) - before;
+    kill_pid(plant, libc::SIGCONT);
+    signal(&hil, libc::SIGINT);
+    let status = wait_timeout(&mut hil, Duration::from_secs(30)).expect("hil run exits");
+    let err = stderr_of(&mut hil);
+    no_panic(&err);
+    assert_eq!(status.code(), Some(130), "{err}");
+    println!("controller CPU over a 2 s stop of its plant: {used:.3} s");
+    assert!(
+        used < 0.5,
+        "the controller burnt {used:.2} s of CPU in 2 s while its plant was stopped"
+    );
+}
