@@ -14,6 +14,7 @@
 #![deny(missing_docs)]
 
 mod command;
+pub mod fields;
 mod header;
 mod names;
 mod state;
