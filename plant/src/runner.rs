@@ -191,7 +191,9 @@ struct Counters {
     identity: Option<ControllerIdentity>,
 }
 
-/// The plant, its command validation, watchdog and digest.
+/// The plant, its command validation, watchdog and digest. Cloning copies the whole state (an
+/// FMU's saved state is one).
+#[derive(Clone)]
 pub struct PlantRunner {
     plant: Plant,
     run_tag: u32,

@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, soak, study};
+use hil_tools::{
+    bench, bench_test, compare, doctor, exit, fmu, golden, map, ool, run, soak, study,
+};
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
 #[derive(Parser)]
@@ -40,6 +42,8 @@ enum Command {
     Ool(ool::Args),
     /// Long real-time run: memory growth, trace rows kept, late commands.
     Soak(soak::Args),
+    /// Pack the plant as an FMI 3.0 co-simulation FMU.
+    Fmu(fmu::Args),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +59,7 @@ fn main() -> ExitCode {
         Command::Golden(a) => golden::main(a),
         Command::Ool(a) => ool::main(a),
         Command::Soak(a) => soak::main(a),
+        Command::Fmu(a) => fmu::main(a),
     };
     match result {
         Ok(code) => code,

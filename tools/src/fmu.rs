@@ -1,0 +1,58 @@
+//! `hil fmu`: packs the plant as an FMI 3.0 co-simulation FMU (`hev_plant.fmu`): the
+//! `hev-plant-fmu` shared library of this build and a modelDescription.xml generated from the
+//! wire contract's field tables. `--print-model-description` writes the description to stdout
+//! instead.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use hev_plant::package::{library_beside, platform_tuple, write_fmu, PackageError};
+
+use crate::BadInput;
+
+/// Options of `hil fmu`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// The FMU to write.
+    #[arg(long, default_value = "hev_plant.fmu")]
+    pub out: PathBuf,
+    /// The shared library to pack (default: libhev_plant.so beside this `hil` binary, from
+    /// `cargo build --release`).
+    #[arg(long)]
+    pub library: Option<PathBuf>,
+    /// Print modelDescription.xml and pack nothing.
+    #[arg(long)]
+    pub print_model_description: bool,
+}
+
+/// Runs `hil fmu`.
+pub fn main(a: Args) -> Result<ExitCode> {
+    if a.print_model_description {
+        print!("{}", hev_plant::model_description_xml());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let library = match a.library {
+        Some(l) => l,
+        None => {
+            let exe = std::env::current_exe().context("locating the hil binary")?;
+            let dir = exe.parent().map(PathBuf::from).unwrap_or_default();
+            library_beside(&dir)
+        }
+    };
+    match write_fmu(&library, &a.out) {
+        Ok(()) => {}
+        Err(e @ PackageError::LibraryMissing(_)) => {
+            return Err(BadInput(format!("--library: {e}")).into())
+        }
+        Err(e) => return Err(BadInput(format!("--out: {e}")).into()),
+    }
+    println!(
+        "wrote {} ({} variables, binary for {} from {})",
+        a.out.display(),
+        hev_plant::variables().len(),
+        platform_tuple(),
+        library.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
