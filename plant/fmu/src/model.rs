@@ -24,6 +24,15 @@ impl std::fmt::Display for FmuError {
     }
 }
 
+fn a_an(word: &str) -> String {
+    let article = if word.starts_with(['I', 'U']) {
+        "an"
+    } else {
+        "a"
+    };
+    format!("{article} {word}")
+}
+
 fn err<T>(msg: impl Into<String>) -> Result<T, FmuError> {
     Err(FmuError(msg.into()))
 }
@@ -156,10 +165,10 @@ impl FmuPlant {
         match v {
             None => err(format!("value reference {vr}: no such variable")),
             Some(v) if v.ty != ty => err(format!(
-                "value reference {vr} ({}) is a {}, not a {}",
+                "value reference {vr} ({}) is {}, not {}",
                 v.name,
-                v.ty.element(),
-                ty.element()
+                a_an(v.ty.element()),
+                a_an(ty.element())
             )),
             Some(v) => Ok(v),
         }

@@ -23,7 +23,7 @@ fn fmu_closed_loop(strategy: Strategy, nudge_at: Option<u64>) -> (String, f64, f
     assert_eq!(fmu.set_f64("t0_s", T0_S), FMI3_OK);
     assert_eq!(fmu.set_f64("duration_s", DURATION_S), FMI3_OK);
     assert_eq!(fmu.enter_init(), FMI3_OK);
-    assert_eq!(fmu.exit_init(), FMI3_OK, "{}", common::last_log());
+    assert_eq!(fmu.exit_init(), FMI3_OK, "{}", fmu.last_log());
     let mut k = 0u64;
     let mut moved = false;
     loop {
@@ -36,7 +36,7 @@ fn fmu_closed_loop(strategy: Strategy, nudge_at: Option<u64>) -> (String, f64, f
         }
         fmu.write_command(&cmd);
         let (s, ended) = fmu.do_step(k as f64 * STEP_S, STEP_S);
-        assert_eq!(s, FMI3_OK, "doStep {k}: {}", common::last_log());
+        assert_eq!(s, FMI3_OK, "doStep {k}: {}", fmu.last_log());
         k += 1;
         if ended {
             break;

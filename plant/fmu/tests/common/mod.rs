@@ -11,31 +11,24 @@ use hev_plant::variables::{instantiation_token, variables, Causality, Slot, VarT
 use shm_schema::fields::FieldKind;
 use shm_schema::{ControlCommand, PlantState};
 
-/// Messages the FMU logged, all instances of the test process.
-pub static LOG: Mutex<Vec<String>> = Mutex::new(Vec::new());
+/// The instance environment: where the logger callback puts this instance's messages.
+type Log = Mutex<Vec<String>>;
 
-unsafe extern "C" fn logger(
-    _env: *mut c_void,
-    status: i32,
-    cat: *const c_char,
-    msg: *const c_char,
-) {
+unsafe extern "C" fn logger(env: *mut c_void, status: i32, cat: *const c_char, msg: *const c_char) {
+    let log = unsafe { &*(env as *const Log) };
     let cat = unsafe { CStr::from_ptr(cat) }
         .to_string_lossy()
         .into_owned();
     let msg = unsafe { CStr::from_ptr(msg) }
         .to_string_lossy()
         .into_owned();
-    LOG.lock().unwrap().push(format!("[{status} {cat}] {msg}"));
-}
-
-pub fn last_log() -> String {
-    LOG.lock().unwrap().last().cloned().unwrap_or_default()
+    log.lock().unwrap().push(format!("[{status} {cat}] {msg}"));
 }
 
 pub struct Fmu {
     pub inst: *mut c_void,
     pub vars: Vec<Variable>,
+    log: Box<Log>,
 }
 
 impl Drop for Fmu {
@@ -48,6 +41,8 @@ impl Fmu {
     pub fn instantiate(name: &str) -> Self {
         let name = CString::new(name).unwrap();
         let token = CString::new(instantiation_token()).unwrap();
+        let log: Box<Log> = Box::new(Mutex::new(Vec::new()));
+        let env = &*log as *const Log as *mut c_void;
         let inst = unsafe {
             fmi3InstantiateCoSimulation(
                 name.as_ptr(),
@@ -59,16 +54,22 @@ impl Fmu {
                 false,
                 std::ptr::null(),
                 0,
-                std::ptr::null_mut(),
+                env,
                 Some(logger),
                 std::ptr::null(),
             )
         };
-        assert!(!inst.is_null(), "instantiate: {}", last_log());
+        assert!(!inst.is_null(), "instantiate failed");
         Self {
             inst,
             vars: variables(),
+            log,
         }
+    }
+
+    /// The last message this instance logged.
+    pub fn last_log(&self) -> String {
+        self.log.lock().unwrap().last().cloned().unwrap_or_default()
     }
 
     pub fn vr(&self, name: &str) -> u32 {
@@ -88,7 +89,7 @@ impl Fmu {
         let vr = [self.vr(name)];
         let mut x = [0.0];
         let s = unsafe { fmi3GetFloat64(self.inst, vr.as_ptr(), 1, x.as_mut_ptr(), 1) };
-        assert_eq!(s, FMI3_OK, "get {name}: {}", last_log());
+        assert_eq!(s, FMI3_OK, "get {name}: {}", self.last_log());
         x[0]
     }
 
@@ -102,7 +103,7 @@ impl Fmu {
         let vr = [self.vr(name)];
         let mut p = [std::ptr::null::<c_char>()];
         let s = unsafe { fmi3GetString(self.inst, vr.as_ptr(), 1, p.as_mut_ptr(), 1) };
-        assert_eq!(s, FMI3_OK, "get {name}: {}", last_log());
+        assert_eq!(s, FMI3_OK, "get {name}: {}", self.last_log());
         unsafe { CStr::from_ptr(p[0]) }
             .to_string_lossy()
             .into_owned()
@@ -151,7 +152,7 @@ impl Fmu {
                 ($f:ident, $t:ty) => {{
                     let mut vals = vec![<$t>::default(); n];
                     let s = unsafe { $f(self.inst, vrs.as_ptr(), n, vals.as_mut_ptr(), n) };
-                    assert_eq!(s, FMI3_OK, "{}: {}", stringify!($f), last_log());
+                    assert_eq!(s, FMI3_OK, "{}: {}", stringify!($f), self.last_log());
                     for (v, x) in these.iter().zip(vals) {
                         if let Slot::State(f, i) = v.slot {
                             set_elem(&mut st, &f, i, x);
@@ -209,7 +210,7 @@ impl Fmu {
                     ),
                 }
             };
-            assert_eq!(s, FMI3_OK, "set {}: {}", v.name, last_log());
+            assert_eq!(s, FMI3_OK, "set {}: {}", v.name, self.last_log());
         }
     }
 }
