@@ -156,25 +156,24 @@ impl FmuPlant {
         self.mode
     }
 
-    fn var(&self, vr: u32, ty: VarType) -> Result<&Variable, FmuError> {
-        let v = self
-            .vars
-            .binary_search_by_key(&vr, |v| v.vr)
-            .ok()
-            .map(|i| &self.vars[i]);
-        match v {
+    /// The variable with value reference `vr`, checked to be of type `ty`: its slot and its
+    /// index (for messages). No allocation unless it fails.
+    fn var(&self, vr: u32, ty: VarType) -> Result<(Slot, usize), FmuError> {
+        let i = self.vars.binary_search_by_key(&vr, |v| v.vr).ok();
+        match i.map(|i| (i, &self.vars[i])) {
             None => err(format!("value reference {vr}: no such variable")),
-            Some(v) if v.ty != ty => err(format!(
+            Some((_, v)) if v.ty != ty => err(format!(
                 "value reference {vr} ({}) is {}, not {}",
                 v.name,
                 a_an(v.ty.element()),
                 a_an(ty.element())
             )),
-            Some(v) => Ok(v),
+            Some((i, v)) => Ok((v.slot, i)),
         }
     }
 
-    fn settable(&self, v: &Variable) -> Result<(), FmuError> {
+    fn settable(&self, i: usize) -> Result<(), FmuError> {
+        let v = &self.vars[i];
         match (v.causality, self.mode) {
             (Causality::Output | Causality::Independent, _) => {
                 err(format!("{} is an output; it cannot be set", v.name))
@@ -267,10 +266,11 @@ impl FmuPlant {
         *self = Self::new();
     }
 
-    fn outputs_ready(&mut self, name: &str) -> Result<(), FmuError> {
+    fn outputs_ready(&mut self, i: usize) -> Result<(), FmuError> {
         if self.mode == Mode::Instantiated {
             return err(format!(
-                "{name}: outputs are known from initialization mode on"
+                "{}: outputs are known from initialization mode on",
+                self.vars[i].name
             ));
         }
         self.ensure_built()
@@ -285,60 +285,60 @@ impl FmuPlant {
 
     /// Gets a Float64.
     pub fn get_f64(&mut self, vr: u32) -> Result<f64, FmuError> {
-        let v = self.var(vr, VarType::Float64)?.clone();
-        Ok(match v.slot {
+        let (slot, i) = self.var(vr, VarType::Float64)?;
+        Ok(match slot {
             Slot::Time => self.time_s(),
             Slot::Param(Param::T0) => self.params.t0_s,
             Slot::Param(Param::Duration) => self.params.duration_s,
             Slot::Command(f, i) => elem_f64(&self.command, &f, i),
             Slot::State(f, i) => {
-                self.outputs_ready(&v.name)?;
+                self.outputs_ready(i)?;
                 get_elem::<_, f64>(&self.state, &f, i)
             }
             Slot::FuelG => {
-                self.outputs_ready(&v.name)?;
+                self.outputs_ready(i)?;
                 self.runner
                     .as_ref()
                     .map_or(0.0, |r| r.plant().totals().fuel_g)
             }
-            _ => return err(format!("{}: not a Float64", v.name)),
+            _ => return err(format!("{}: not a Float64", self.vars[i].name)),
         })
     }
 
     /// Sets a Float64.
     pub fn set_f64(&mut self, vr: u32, x: f64) -> Result<(), FmuError> {
-        let v = self.var(vr, VarType::Float64)?.clone();
-        self.settable(&v)?;
-        match v.slot {
+        let (slot, i) = self.var(vr, VarType::Float64)?;
+        self.settable(i)?;
+        match slot {
             Slot::Param(Param::T0) => self.params.t0_s = x,
             Slot::Param(Param::Duration) => self.params.duration_s = x,
             Slot::Command(f, i) => set_elem(&mut self.command, &f, i, x),
-            _ => return err(format!("{}: cannot be set", v.name)),
+            _ => return err(format!("{}: cannot be set", self.vars[i].name)),
         }
         Ok(())
     }
 
     fn get_int<T: Copy>(&mut self, vr: u32, ty: VarType) -> Result<T, FmuError> {
-        let v = self.var(vr, ty)?.clone();
-        match v.slot {
+        let (slot, i) = self.var(vr, ty)?;
+        match slot {
             Slot::Command(f, i) => Ok(get_elem::<_, T>(&self.command, &f, i)),
             Slot::State(f, i) => {
-                self.outputs_ready(&v.name)?;
+                self.outputs_ready(i)?;
                 Ok(get_elem::<_, T>(&self.state, &f, i))
             }
-            _ => err(format!("{}: not an integer", v.name)),
+            _ => err(format!("{}: not an integer", self.vars[i].name)),
         }
     }
 
     fn set_int<T: Copy>(&mut self, vr: u32, ty: VarType, x: T) -> Result<(), FmuError> {
-        let v = self.var(vr, ty)?.clone();
-        self.settable(&v)?;
-        match v.slot {
+        let (slot, i) = self.var(vr, ty)?;
+        self.settable(i)?;
+        match slot {
             Slot::Command(f, i) => {
                 set_elem(&mut self.command, &f, i, x);
                 Ok(())
             }
-            _ => err(format!("{}: cannot be set", v.name)),
+            _ => err(format!("{}: cannot be set", self.vars[i].name)),
         }
     }
 
@@ -369,30 +369,30 @@ impl FmuPlant {
 
     /// Gets a String.
     pub fn get_string(&mut self, vr: u32) -> Result<String, FmuError> {
-        let v = self.var(vr, VarType::String)?.clone();
-        match v.slot {
+        let (slot, i) = self.var(vr, VarType::String)?;
+        match slot {
             Slot::Param(Param::Cycle) => Ok(self.params.cycle.clone()),
             Slot::Param(Param::PlantConfig) => Ok(self.params.plant_config.clone()),
             Slot::TraceDigest => {
-                self.outputs_ready(&v.name)?;
+                self.outputs_ready(i)?;
                 Ok(self
                     .runner
                     .as_ref()
                     .map(|r| r.trace_digest())
                     .unwrap_or_default())
             }
-            _ => err(format!("{}: not a String", v.name)),
+            _ => err(format!("{}: not a String", self.vars[i].name)),
         }
     }
 
     /// Sets a String.
     pub fn set_string(&mut self, vr: u32, x: &str) -> Result<(), FmuError> {
-        let v = self.var(vr, VarType::String)?.clone();
-        self.settable(&v)?;
-        match v.slot {
+        let (slot, i) = self.var(vr, VarType::String)?;
+        self.settable(i)?;
+        match slot {
             Slot::Param(Param::Cycle) => self.params.cycle = x.to_string(),
             Slot::Param(Param::PlantConfig) => self.params.plant_config = x.to_string(),
-            _ => return err(format!("{}: cannot be set", v.name)),
+            _ => return err(format!("{}: cannot be set", self.vars[i].name)),
         }
         Ok(())
     }
