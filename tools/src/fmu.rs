@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use hev_plant::package::{library_beside, platform_tuple, write_fmu, PackageError};
+use hev_plant::package::{library_beside, platform_tuple, write_fmu_for, PackageError};
 
 use crate::BadInput;
 
@@ -21,6 +21,10 @@ pub struct Args {
     /// `cargo build --release`).
     #[arg(long)]
     pub library: Option<PathBuf>,
+    /// FMI 3.0 platform tuple the library is built for (default: this build's, e.g.
+    /// x86_64-linux); give it with --library for a library cross-built for another platform.
+    #[arg(long)]
+    pub platform: Option<String>,
     /// Print modelDescription.xml and pack nothing.
     #[arg(long)]
     pub print_model_description: bool,
@@ -40,7 +44,22 @@ pub fn main(a: Args) -> Result<ExitCode> {
             library_beside(&dir)
         }
     };
-    match write_fmu(&library, &a.out) {
+    let platform = a.platform.unwrap_or_else(platform_tuple);
+    let known_arch = [
+        "x86_64", "x86", "aarch64", "aarch32", "riscv64", "riscv32", "ppc32", "ppc64",
+    ];
+    let known_os = ["linux", "windows", "darwin"];
+    match platform.split_once('-') {
+        Some((arch, os)) if known_arch.contains(&arch) && known_os.contains(&os) => {}
+        _ => {
+            return Err(BadInput(format!(
+                "--platform {platform}: allowed an FMI 3.0 platform tuple <arch>-<os>, arch one \
+                 of {known_arch:?}, os one of {known_os:?}"
+            ))
+            .into())
+        }
+    }
+    match write_fmu_for(&library, &platform, &a.out) {
         Ok(()) => {}
         Err(e @ PackageError::LibraryMissing(_)) => {
             return Err(BadInput(format!("--library: {e}")).into())
@@ -51,7 +70,7 @@ pub fn main(a: Args) -> Result<ExitCode> {
         "wrote {} ({} variables, binary for {} from {})",
         a.out.display(),
         hev_plant::variables().len(),
-        platform_tuple(),
+        platform,
         library.display()
     );
     Ok(ExitCode::SUCCESS)

@@ -1,6 +1,6 @@
 //! `hil fmu`: packs modelDescription.xml (the one `--print-model-description` prints) and the
-//! shared library under binaries/<platform>/hev_plant.so; a missing library or an unwritable
-//! `--out` is bad input (exit 2) naming the path.
+//! shared library under binaries/<platform>/hev_plant.so; a missing library, an unwritable
+//! `--out` or an unknown `--platform` is bad input (exit 2) naming it.
 
 use std::io::Read;
 use std::path::PathBuf;
@@ -63,7 +63,7 @@ fn hil_fmu_packs_the_description_and_the_library_for_this_platform() {
 }
 
 #[test]
-fn a_missing_library_or_an_unwritable_out_exits_2_naming_the_path() {
+fn a_missing_library_an_unwritable_out_or_an_unknown_platform_exits_2_naming_it() {
     let d = scratch("bad");
     let out = Command::new(HIL)
         .args(["fmu", "--library", "/nonexistent/libhev_plant.so", "--out"])
@@ -83,5 +83,17 @@ fn a_missing_library_or_an_unwritable_out_exits_2_naming_the_path() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/dir/x.fmu"), "{err}");
+    let out = Command::new(HIL)
+        .args(["fmu", "--platform", "linux64", "--out"])
+        .arg(d.join("y.fmu"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--platform linux64") && err.contains("x86_64"),
+        "{err}"
+    );
+    assert!(!d.join("y.fmu").exists());
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -66,8 +66,15 @@ pub fn library_beside(exe_dir: &Path) -> PathBuf {
     }
 }
 
-/// Writes the FMU to `out` from the shared library at `library`.
+/// Writes the FMU to `out` from the shared library at `library`, built for this platform.
 pub fn write_fmu(library: &Path, out: &Path) -> Result<(), PackageError> {
+    write_fmu_for(library, &platform_tuple(), out)
+}
+
+/// Writes the FMU to `out` from a shared library built for `platform` (an FMI 3.0 platform
+/// tuple such as `aarch64-linux`, `x86_64-windows`, `aarch64-darwin`); the binary keeps the
+/// library's extension.
+pub fn write_fmu_for(library: &Path, platform: &str, out: &Path) -> Result<(), PackageError> {
     if !library.is_file() {
         return Err(PackageError::LibraryMissing(library.to_path_buf()));
     }
@@ -81,11 +88,11 @@ pub fn write_fmu(library: &Path, out: &Path) -> Result<(), PackageError> {
         .map_err(|e| io(&e))?;
     zip.write_all(model_description_xml().as_bytes())
         .map_err(|e| io(&e))?;
-    let bin = format!(
-        "binaries/{}/{MODEL_IDENTIFIER}{}",
-        platform_tuple(),
-        std::env::consts::DLL_SUFFIX
-    );
+    let ext = library
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let bin = format!("binaries/{platform}/{MODEL_IDENTIFIER}{ext}");
     zip.start_file(bin, opts.unix_permissions(0o755))
         .map_err(|e| io(&e))?;
     zip.write_all(&lib).map_err(|e| io(&e))?;
