@@ -24,8 +24,8 @@ use shm_schema::{ControlCommand, Header, PlantState, Strategy, SCHEMA_VERSION, S
 use xxhash_rust::xxh3::Xxh3;
 
 pub use crate::summary::{
-    ControllerIdentity, ExitReason, FailsafeRecord, LatencyFigures, Pacing, Rejections, RunInfo,
-    RunSummary, Transport, WaitUsed,
+    ControllerIdentity, ControllerKind, ExitReason, FailsafeRecord, LatencyFigures, Pacing,
+    Rejections, RunInfo, RunSummary, Transport, WaitUsed,
 };
 use crate::trace::TraceRow;
 use crate::Plant;
@@ -552,6 +552,8 @@ impl PlantRunner {
                 .filter(|i| i.calibration_id != 0)
                 .map(|i| format!("{:08x}", i.calibration_id)),
             controller_identity_changes: identity.map_or(0, |i| i.changes),
+            controller: info.controller,
+            controller_strategy_raw: identity.map(|i| i.strategy_raw),
             schema_version: SCHEMA_VERSION,
             pacing: info.pacing,
             transport: info.transport,

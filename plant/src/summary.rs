@@ -56,6 +56,27 @@ impl Transport {
     }
 }
 
+/// Whose controller closed the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// This repository's HPCU/TCU/EMS (`hil-controller`, or in process).
+    #[default]
+    Builtin,
+    /// A process the user started that attached to the run's services (any language).
+    External,
+}
+
+impl ControllerKind {
+    /// The name in summaries and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Builtin => "builtin",
+            Self::External => "external",
+        }
+    }
+}
+
 /// How the plant waited for its commands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -239,6 +260,8 @@ pub struct RunInfo {
     pub pacing: Pacing,
     /// Transport.
     pub transport: Transport,
+    /// Whose controller closed the loop.
+    pub controller: ControllerKind,
     /// Wait strategy of the plant.
     pub wait: WaitUsed,
     /// Cycle name or path.
@@ -315,6 +338,13 @@ pub struct RunSummary {
     /// Accepted commands whose strategy or calibration identity changed during the run.
     #[serde(default)]
     pub controller_identity_changes: u64,
+    /// Whose controller closed the loop: this repository's, or one the user attached.
+    #[serde(default)]
+    pub controller: ControllerKind,
+    /// The strategy value the first accepted command carried, as sent (an external controller
+    /// may send a value no [`Strategy`] has; None when no command was accepted).
+    #[serde(default)]
+    pub controller_strategy_raw: Option<u32>,
     /// Wire contract version both sides ran (commands of another version are rejected).
     #[serde(default)]
     pub schema_version: u32,
@@ -444,6 +474,12 @@ mod tests {
             assert_eq!(
                 serde_json::to_string(&p).unwrap(),
                 format!("\"{}\"", p.as_str())
+            );
+        }
+        for c in [ControllerKind::Builtin, ControllerKind::External] {
+            assert_eq!(
+                serde_json::to_string(&c).unwrap(),
+                format!("\"{}\"", c.as_str())
             );
         }
         for t in [Transport::Shm, Transport::InProcess] {

@@ -26,7 +26,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use closed_loop::{InProcessSpec, LoopError, LoopOptions, LoopOutcome, Pacing, Transport};
+use closed_loop::connection::{ConnectionInfo, CONNECTION_FILE};
+use closed_loop::{
+    ControllerKind, InProcessSpec, LoopError, LoopOptions, LoopOutcome, Pacing, Transport,
+};
 use hil_common::units::J_PER_KJ;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plant::runner::{RunSummary, RunnerInputs};
@@ -107,6 +110,14 @@ pub struct Args {
     /// Print the summary object as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// builtin (spawn hil-controller) or external (start the plant only, write
+    /// <out>/connection.json, print what a controller needs to attach, and wait for one).
+    #[arg(long, value_enum, default_value_t = ControllerKind::Builtin)]
+    pub controller: ControllerKind,
+    /// How long the plant waits for the controller to attach, s (default 15 for builtin, 120
+    /// for external).
+    #[arg(long)]
+    pub connect_timeout_s: Option<f64>,
     /// Extra argument for hil-controller (repeatable; fault injection in tests).
     #[arg(long, hide = true, allow_hyphen_values = true)]
     pub controller_arg: Vec<String>,
@@ -118,7 +129,20 @@ pub struct Args {
     pub trace_writer_delay_us: u64,
 }
 
+/// How long the plant waits for an external controller to attach by default, s: time for a
+/// person to start one by hand after reading the connection lines.
+pub const EXTERNAL_CONNECT_TIMEOUT_S: f64 = 120.0;
+
 impl Args {
+    /// How long the plant waits for the controller to connect, ms.
+    pub fn connect_timeout_ms(&self) -> u64 {
+        let default_s = match self.controller {
+            ControllerKind::Builtin => closed_loop::DEFAULT_CONNECT_TIMEOUT_MS as f64 / 1e3,
+            ControllerKind::External => EXTERNAL_CONNECT_TIMEOUT_S,
+        };
+        (self.connect_timeout_s.unwrap_or(default_s) * 1e3).round() as u64
+    }
+
     /// The plant inputs these options name.
     pub fn inputs(&self) -> RunnerInputs {
         RunnerInputs {
@@ -300,7 +324,12 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     // another user (or open to group/others) is refused naming its owner and mode.
     shm_transport::user_config().map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let plant_bin = sibling("hil-plant")?;
-    let ctrl_bin = sibling("hil-controller")?;
+    let external = args.controller == ControllerKind::External;
+    let ctrl_bin = if external {
+        None
+    } else {
+        Some(sibling("hil-controller")?)
+    };
     let realtime = args.pacing == Pacing::Realtime;
     let cores = shm_transport::rt::core_count();
     let distinct = args.pin && cores >= 2;
@@ -324,7 +353,15 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     .arg(out)
     .args(["--trace-decimation", &args.trace_decimation.to_string()])
     .args(["--watchdog-ms", &args.watchdog_ms.to_string()])
+    .args([
+        "--connect-timeout-ms",
+        &args.connect_timeout_ms().to_string(),
+    ])
+    .args(["--controller", args.controller.as_str()])
     .arg("--progress");
+    if external {
+        pc.arg("--connection-file").arg(out.join(CONNECTION_FILE));
+    }
     if args.strict_trace {
         pc.arg("--strict-trace");
     }
@@ -351,7 +388,7 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     if let Some(p) = &args.runner_config {
         pc.arg("--runner-config").arg(p);
     }
-    let mut cc = Command::new(&ctrl_bin);
+    let mut cc = Command::new(ctrl_bin.as_deref().unwrap_or(Path::new("hil-controller")));
     cc.args([
         "--run-id",
         run_id,
@@ -397,13 +434,16 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     let mut plant = pc
         .spawn()
         .with_context(|| format!("starting {}", plant_bin.display()))?;
-    let mut ctrl = match cc.spawn() {
-        Ok(c) => c,
-        Err(e) => {
-            send_signal(&plant, libc::SIGTERM);
-            let _ = plant.wait();
-            return Err(e).with_context(|| format!("starting {}", ctrl_bin.display()));
-        }
+    let mut ctrl = match &ctrl_bin {
+        None => None,
+        Some(bin) => match cc.spawn() {
+            Ok(c) => Some(c),
+            Err(e) => {
+                send_signal(&plant, libc::SIGTERM);
+                let _ = plant.wait();
+                return Err(e).with_context(|| format!("starting {}", bin.display()));
+            }
+        },
     };
 
     let connected = Arc::new(AtomicBool::new(false));
@@ -417,6 +457,10 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
                 let mut it = line.split_whitespace();
                 match it.next() {
                     Some("connected") => connected.store(true, Ordering::Relaxed),
+                    Some("listening") => {
+                        let path = line["listening".len()..].trim();
+                        print_connection(Path::new(path));
+                    }
                     Some("progress") => {
                         let k = it.next().and_then(|v| v.parse().ok()).unwrap_or(0);
                         let n = it.next().and_then(|v| v.parse().ok()).unwrap_or(0);
@@ -441,7 +485,7 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
                 forwarded = Some(sig);
             }
         }
-        if ctrl_status.is_none() {
+        if let (None, Some(ctrl)) = (ctrl_status, ctrl.as_mut()) {
             ctrl_status = ctrl.try_wait()?;
             if let Some(s) = ctrl_status {
                 if !connected.load(Ordering::Relaxed) && forwarded.is_none() {
@@ -468,17 +512,17 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    if ctrl_status.is_none() {
+    if let (None, Some(ctrl)) = (ctrl_status, ctrl.as_mut()) {
         // The controller leaves once the plant's publisher is gone; give it a moment. A plant
         // that never connected leaves it nothing to notice, so it is told to stop.
         if !connected.load(Ordering::Relaxed) {
-            send_signal(&ctrl, libc::SIGTERM);
+            send_signal(ctrl, libc::SIGTERM);
         }
-        ctrl_status = wait_timeout(&mut ctrl, Duration::from_secs(3))?;
+        ctrl_status = wait_timeout(ctrl, Duration::from_secs(3))?;
         if ctrl_status.is_none() {
             problems.push("hil-controller did not exit after the plant; terminated".into());
-            send_signal(&ctrl, libc::SIGTERM);
-            ctrl_status = wait_timeout(&mut ctrl, Duration::from_secs(1))?;
+            send_signal(ctrl, libc::SIGTERM);
+            ctrl_status = wait_timeout(ctrl, Duration::from_secs(1))?;
             if ctrl_status.is_none() {
                 let _ = ctrl.kill();
                 ctrl_status = Some(ctrl.wait()?);
@@ -489,17 +533,23 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
         let _ = r.join();
     }
     let plant_status = plant_status.context("plant status")?;
-    let ctrl_status = ctrl_status.context("controller status")?;
+    // An external controller is not this process's child: only the plant's status counts.
+    let ctrl_status = match &ctrl {
+        Some(_) => Some(ctrl_status.context("controller status")?),
+        None => None,
+    };
     let summary = std::fs::read_to_string(&summary_path)
         .ok()
         .and_then(|s| serde_json::from_str::<RunSummary>(&s).ok());
     let pc_code = plant_status.code();
-    let cc_code = ctrl_status.code();
+    let cc_code = ctrl_status.map_or(Some(0), |s| s.code());
     if pc_code != Some(0) {
         problems.push(describe("hil-plant", plant_status));
     }
-    if cc_code != Some(0) && cc_code != Some(i32::from(EXIT_INTERRUPTED)) {
-        problems.push(describe("hil-controller", ctrl_status));
+    if let Some(s) = ctrl_status {
+        if cc_code != Some(0) && cc_code != Some(i32::from(EXIT_INTERRUPTED)) {
+            problems.push(describe("hil-controller", s));
+        }
     }
     let code = if pc_code == Some(2) || cc_code == Some(2) {
         crate::exit::BAD_INPUT
@@ -529,6 +579,8 @@ fn loop_options(args: &Args, run_id: &str, out: &Path) -> LoopOptions {
         trace_channel_rows: args.trace_channel_rows,
         trace_writer_delay_us: args.trace_writer_delay_us,
         watchdog_ms: args.watchdog_ms,
+        connect_timeout_ms: args.connect_timeout_ms(),
+        controller: args.controller,
         log_name: "hil run".into(),
         ..LoopOptions::new(run_id, &args.cycle)
     }
@@ -555,6 +607,29 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
             ));
         }
     }
+    if let Some(t) = args.connect_timeout_s {
+        let max_s = *closed_loop::CONNECT_TIMEOUT_MS.end() / 1000;
+        if !(t.is_finite() && t > 0.0 && t <= max_s as f64) {
+            return bad(format!(
+                "--connect-timeout-s {t}: allowed more than 0 up to {max_s} s"
+            ));
+        }
+    }
+    if args.controller == ControllerKind::External {
+        let builtin_only = [
+            (
+                "--transport in-process",
+                args.transport == Transport::InProcess,
+            ),
+            ("--calibration", args.calibration.is_some()),
+            ("--controller-arg", !args.controller_arg.is_empty()),
+        ];
+        if let Some((flag, _)) = builtin_only.iter().find(|(_, set)| *set) {
+            return bad(format!(
+                "{flag} applies to the built-in controller; with --controller external the controller is a process you start (drop {flag}, or use --controller builtin)"
+            ));
+        }
+    }
     if args.strict_trace && args.trace_decimation == 0 {
         return bad(
             "--strict-trace with --trace-decimation 0: there is no trace to keep whole; give a decimation of 1 or more"
@@ -564,12 +639,65 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Says on stderr what an external controller needs to attach, from the connection file the
+/// plant wrote (the values the plant itself uses, so a client never re-derives them).
+fn print_connection(path: &Path) {
+    use shm_transport::say;
+    match ConnectionInfo::read(path) {
+        Ok(c) => {
+            say!(
+                "hil run: waiting up to {:.0} s for an external controller to attach to run {}",
+                c.connect_timeout_ms as f64 / 1e3,
+                c.run_id
+            );
+            say!("  connection file  {}", path.display());
+            say!(
+                "  run id {}, run tag {:#010x}, schema v{}, {} steps, {}",
+                c.run_id,
+                c.run_tag,
+                c.schema_version,
+                c.total_steps,
+                c.pacing.as_str()
+            );
+            say!(
+                "  state            {} ({}, {} bytes)",
+                c.services.state,
+                c.type_names.plant_state,
+                c.sizes.plant_state
+            );
+            say!(
+                "  command          {} ({}, {} bytes)",
+                c.services.command,
+                c.type_names.control_command,
+                c.sizes.control_command
+            );
+            say!(
+                "  events           {} / {}",
+                c.services.state_event,
+                c.services.command_event
+            );
+            say!(
+                "  iceoryx2 {}      root {} prefix {}",
+                c.iceoryx2.version,
+                c.iceoryx2.root_path,
+                c.iceoryx2.prefix
+            );
+            say!(
+                "  for example: python3 tools/python/examples/simple_controller.py --connection {}",
+                path.display()
+            );
+        }
+        Err(e) => say!("hil run: the plant's connection file is unreadable: {e}"),
+    }
+}
+
 /// One screen for people.
 pub fn print_human(s: &RunSummary, out: &Path) {
     println!(
-        "run {} ({}, {}, {}, wait {})",
+        "run {} ({}, {} controller, {}, {}, wait {})",
         s.run_id,
         s.transport.as_str(),
+        s.controller.as_str(),
         s.pacing.as_str(),
         s.strategy_name(),
         s.wait.as_str()

@@ -349,6 +349,8 @@ pub fn soak(args: &Args) -> anyhow::Result<SoakReport> {
         json: false,
         strict_trace: false,
         strict_following: false,
+        controller: closed_loop::ControllerKind::Builtin,
+        connect_timeout_s: None,
         controller_arg: Vec::new(),
         trace_channel_rows: plant::output::TRACE_CHANNEL_ROWS,
         trace_writer_delay_us: 0,

@@ -36,8 +36,8 @@ use std::time::Duration;
 
 use plant::output::{self, Backpressure, LatencyHistogram, TraceOptions, TraceWriter};
 use plant::runner::{
-    ExitReason, Pacing, PlantRunner, RunInfo, RunSummary, RunnerSetup, SocCorrection, Transport,
-    WaitUsed,
+    ControllerKind, ExitReason, Pacing, PlantRunner, RunInfo, RunSummary, RunnerSetup,
+    SocCorrection, Transport, WaitUsed,
 };
 use plant::TraceRow;
 use shm_schema::{Strategy, STEP_NS};
@@ -80,6 +80,8 @@ pub struct LoopOptions {
     pub final_spin_us: u64,
     /// The strategy the plant expects the controller to run (None: whatever it runs).
     pub expected_strategy: Option<Strategy>,
+    /// Whose controller is at the other end of the link (for the summary).
+    pub controller: ControllerKind,
     /// Time every step in process too (latency histograms of an in-process lockstep run).
     pub measure_latency: bool,
     /// Name in front of the loop's messages on stderr.
@@ -99,6 +101,8 @@ pub const FAILSAFE_HOLD_MS: std::ops::RangeInclusive<u64> = 1..=3_600_000;
 pub const BUDGET_US: std::ops::RangeInclusive<u64> = 1..=1_000_000;
 /// Range of `--final-spin-us`, us (at most one step).
 pub const FINAL_SPIN_US: std::ops::RangeInclusive<u64> = 0..=1_000;
+/// How long a loop waits for its controller to connect unless told otherwise, ms.
+pub const DEFAULT_CONNECT_TIMEOUT_MS: u64 = 15_000;
 /// Range of `--connect-timeout-ms`, ms (up to ten minutes).
 pub const CONNECT_TIMEOUT_MS: std::ops::RangeInclusive<u64> = 1..=600_000;
 /// Range of `--trace-channel-rows` (up to 4 Mi rows, about 1 GB of queued rows).
@@ -163,9 +167,10 @@ impl LoopOptions {
             budget_us: 800,
             final_spin_us: 150,
             expected_strategy: None,
+            controller: ControllerKind::Builtin,
             measure_latency: false,
             log_name: "hil".to_string(),
-            connect_timeout_ms: 15_000,
+            connect_timeout_ms: DEFAULT_CONNECT_TIMEOUT_MS,
             strict_following: false,
         }
     }
@@ -350,6 +355,7 @@ impl ClosedLoop {
         let info = RunInfo {
             run_id: opts.run_id.clone(),
             expected_strategy: opts.expected_strategy,
+            controller: opts.controller,
             pacing: opts.pacing,
             transport: if shm {
                 Transport::Shm

@@ -17,6 +17,7 @@
 
 #![deny(missing_docs)]
 
+pub mod connection;
 mod core;
 mod link;
 
@@ -28,11 +29,11 @@ use shm_schema::{ServiceNames, Strategy};
 
 pub use crate::core::{
     validate_slice, ClosedLoop, LoopOptions, LoopOutcome, BUDGET_US, CONNECT_TIMEOUT_MS,
-    FAILSAFE_HOLD_MS, FINAL_SPIN_US, TRACE_CHANNEL_ROWS, TRACE_DECIMATION, TRACE_WRITER_DELAY_US,
-    WATCHDOG_MS,
+    DEFAULT_CONNECT_TIMEOUT_MS, FAILSAFE_HOLD_MS, FINAL_SPIN_US, TRACE_CHANNEL_ROWS,
+    TRACE_DECIMATION, TRACE_WRITER_DELAY_US, WATCHDOG_MS,
 };
 pub use crate::link::{InProcessPeer, Link};
-pub use plant::runner::{ExitReason, Pacing, RunSummary, Transport, WaitUsed};
+pub use plant::runner::{ControllerKind, ExitReason, Pacing, RunSummary, Transport, WaitUsed};
 
 /// Exit code of a clean run.
 pub const EXIT_OK: u8 = 0;

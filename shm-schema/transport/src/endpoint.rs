@@ -30,8 +30,39 @@ const OPEN_ATTEMPTS: u32 = 12;
 /// First back-off between attempts; doubled on each retry up to [`OPEN_BACKOFF_MAX`].
 const OPEN_BACKOFF_FIRST: Duration = Duration::from_millis(1);
 const OPEN_BACKOFF_MAX: Duration = Duration::from_millis(100);
-/// Samples a subscriber queues. Late answers of a real-time run are drained as stale.
-const SUBSCRIBER_BUFFER: usize = 4;
+/// The settings every side opens a run's publish-subscribe services with. iceoryx2 refuses to
+/// open a service with settings other than its creator's, so a client in another language must
+/// use these values too (the plant writes them into the run's connection file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubSettings {
+    /// One writer per direction: a second controller on a run's command service is refused.
+    pub max_publishers: usize,
+    /// Subscribers of the state service: the controller and one observer.
+    pub state_max_subscribers: usize,
+    /// Subscribers of the command service: the plant.
+    pub command_max_subscribers: usize,
+    /// Samples a subscriber queues. Late answers of a real-time run are drained as stale.
+    pub subscriber_buffer: usize,
+    /// No history: a late joiner does not get old states.
+    pub history_size: usize,
+    /// A full subscriber queue drops its oldest sample instead of blocking the sender.
+    pub safe_overflow: bool,
+}
+
+/// The settings of this project's services.
+pub const PUBSUB: PubSubSettings = PubSubSettings {
+    max_publishers: 1,
+    state_max_subscribers: 2,
+    command_max_subscribers: 1,
+    subscriber_buffer: 4,
+    history_size: 0,
+    safe_overflow: true,
+};
+
+/// The iceoryx2 version this binary was built with (both sides of a run must use the same).
+pub fn iceoryx2_version() -> String {
+    iceoryx2_bb_elementary::package_version::PackageVersion::get().to_string()
+}
 /// How often a blocked wait looks at the termination flag.
 const WAIT_SLICE_NS: u64 = 10_000_000;
 /// Polls between two clock reads while polling a subscriber.
@@ -156,12 +187,11 @@ fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
     retry(&format!("publish-subscribe service '{name}'"), || {
         node.service_builder(&sn)
             .publish_subscribe::<T>()
-            // One writer per direction: a second controller on a run's command service is refused.
-            .max_publishers(1)
+            .max_publishers(PUBSUB.max_publishers)
             .max_subscribers(max_subscribers)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(PUBSUB.subscriber_buffer)
+            .history_size(PUBSUB.history_size)
+            .enable_safe_overflow(PUBSUB.safe_overflow)
             .open_or_create()
     })
 }
@@ -214,15 +244,16 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             ),
             _ => None,
         };
-        let state_subs = 2;
+        let (state_subs, command_subs) =
+            (PUBSUB.state_max_subscribers, PUBSUB.command_max_subscribers);
         let (tx_subs, rx_subs) = match side {
-            Side::Plant => (state_subs, 1),
-            Side::Controller => (1, state_subs),
+            Side::Plant => (state_subs, command_subs),
+            Side::Controller => (command_subs, state_subs),
         };
         let rx_service = open_pubsub::<Rx>(&node, rx.0, rx_subs)?;
         let subscriber = rx_service
             .subscriber_builder()
-            .buffer_size(SUBSCRIBER_BUFFER)
+            .buffer_size(PUBSUB.subscriber_buffer)
             .create()
             .map_err(|e| TransportError::Port(format!("subscriber on '{}': {e:?}", rx.0)))?;
         let tx_service = open_pubsub::<Tx>(&node, tx.0, tx_subs)?;

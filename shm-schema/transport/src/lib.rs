@@ -19,8 +19,8 @@ pub mod userconf;
 mod wait;
 
 pub use endpoint::{
-    cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,
-    Side, Wait,
+    cleanup_stale_resources, iceoryx2_version, quiet_iceoryx2_logs, ControllerLink, Duplex,
+    PlantLink, PubSubSettings, Received, Side, Wait, PUBSUB,
 };
 pub use userconf::{user_config, user_prefix, user_root_path};
 pub use wait::{choose as choose_wait, WaitChoice, WaitStrategy};

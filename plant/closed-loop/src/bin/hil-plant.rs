@@ -20,8 +20,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::Parser;
+use closed_loop::connection::ConnectionInfo;
 use closed_loop::{
-    build_plant, ClosedLoop, Link, LoopError, LoopOptions, Pacing, EXIT_BAD_INPUT, EXIT_FAULT,
+    build_plant, ClosedLoop, ControllerKind, Link, LoopError, LoopOptions, Pacing, EXIT_BAD_INPUT,
+    EXIT_FAULT,
 };
 use plant::runner::RunnerInputs;
 use shm_schema::{ServiceNames, Strategy};
@@ -102,9 +104,17 @@ struct Args {
     /// band; the summary's out_of_band_s).
     #[arg(long)]
     strict_following: bool,
-    /// Print `connected` and `progress <step> <total>` lines on stdout for an orchestrator.
+    /// Print `connected` and `progress <step> <total>` lines on stdout for an orchestrator
+    /// (and `listening <path>` once a connection file is written).
     #[arg(long)]
     progress: bool,
+    /// Whose controller will attach (recorded in the summary).
+    #[arg(long, value_enum, default_value_t = ControllerKind::Builtin)]
+    controller: ControllerKind,
+    /// Write what an external controller needs to attach (service names, type names, the
+    /// iceoryx2 root and prefix) to this JSON file once the services exist.
+    #[arg(long)]
+    connection_file: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -150,6 +160,7 @@ fn options(args: &Args) -> LoopOptions {
         budget_us: args.budget_us,
         final_spin_us: args.final_spin_us,
         expected_strategy: args.strategy,
+        controller: args.controller,
         log_name: "hil-plant".into(),
         connect_timeout_ms: args.connect_timeout_ms,
         strict_following: args.strict_following,
@@ -199,6 +210,21 @@ fn run(args: Args) -> Result<u8, LoopError> {
     })?;
     let mut lp = ClosedLoop::new(setup, Link::Shm(link), opts)?;
     let total = lp.total_steps();
+    if let Some(path) = &args.connection_file {
+        ConnectionInfo::for_run(
+            &args.run_id,
+            args.pacing,
+            total,
+            args.connect_timeout_ms,
+            args.watchdog_ms,
+        )?
+        .write(path)?;
+        if args.progress {
+            let mut out = std::io::stdout();
+            let _ = writeln!(out, "listening {}", path.display());
+            let _ = out.flush();
+        }
+    }
     let progress = Arc::new(AtomicU64::new(0));
     let stop_progress = Arc::new(AtomicBool::new(false));
     let mut reporter = None;
