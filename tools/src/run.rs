@@ -677,7 +677,7 @@ fn print_connection(path: &Path) {
                 c.services.command_event
             );
             say!(
-                "  iceoryx2 {}      root {} prefix {}",
+                "  iceoryx2 {}    root {}, prefix {}",
                 c.iceoryx2.version,
                 c.iceoryx2.root_path,
                 c.iceoryx2.prefix
