@@ -119,6 +119,8 @@ def main() -> int:
     else:
         conn = Connection.for_run(a.run_id, a.runs_dir, a.timeout_s)
     ctl = Controller(conn, wait=a.wait)
+    ctl.wait_for_plant(a.timeout_s)
+    print(f"simple_controller: attached to run {conn.run_id} (wait {ctl.wait})", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     n = ctl.run(law)
     wall = time.monotonic() - t0
