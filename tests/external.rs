@@ -112,6 +112,16 @@ fn an_external_python_controller_answers_every_step_of_a_30_s_slice() {
             "'{needle}' not in hil run's stderr:\n{err}"
         );
     }
+    // The iceoryx2 root and prefix a client got are the plant's, in both files it wrote.
+    let conn: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("connection.json")).unwrap())
+            .unwrap();
+    let toml = std::fs::read_to_string(dir.join("config/iceoryx2.toml")).unwrap();
+    for key in ["root_path", "prefix"] {
+        let v = s(&conn["iceoryx2"], key);
+        assert!(!v.is_empty());
+        assert!(toml.contains(&format!("{v:?}")), "{key} {v} not in {toml}");
+    }
     let sm: Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
     assert_eq!(s(&sm, "exit_reason"), "completed");
     assert_eq!(s(&sm, "controller"), "external");
@@ -185,4 +195,21 @@ fn killing_the_external_controller_mid_run_sends_the_plant_failsafe_and_exit_1()
     );
     assert!(u(&sm, "steps") < u(&sm, "total_steps"));
     assert!(u(&sm, "failsafe_steps") > 0);
+}
+
+#[test]
+fn the_python_scenario_test_passes() {
+    need_python!("the_python_scenario_test_passes");
+    let _g = serial();
+    let out = Command::new("python3")
+        .arg(repo().join("tools/python/tests/test_scenario.py"))
+        .env("HIL_BIN", bin("hil"))
+        .output()
+        .expect("spawn test_scenario.py");
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

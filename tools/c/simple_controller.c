@@ -104,8 +104,9 @@ int main(int argc, char **argv) {
 
 /* The loop over iceoryx2's C API: state subscriber and command publisher on the run's services,
  * polled (no event services, so start the run with `--wait yield`, the lockstep default).
- * The node must use the iceoryx2 root path and prefix of the run's connection.json; see
- * README.md for how. */
+ * The node is built with iceoryx2's default configuration search, which reads
+ * $PWD/config/iceoryx2.toml first: start this program in the run directory, where the plant
+ * wrote that file with the run's root path and prefix. */
 int hil_simple_loop(const char *run_id, const hil_simple_params *p) {
     char state_name[256], command_name[256];
     hil_service_name(state_name, sizeof state_name, run_id, HIL_SERVICE_STATE);

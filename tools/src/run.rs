@@ -651,6 +651,13 @@ fn print_connection(path: &Path) {
                 c.run_id
             );
             say!("  connection file  {}", path.display());
+            if let Some(dir) = path.parent() {
+                say!(
+                    "  iceoryx2 config  {} (read by iceoryx2 in any client started in {})",
+                    dir.join("config/iceoryx2.toml").display(),
+                    dir.display()
+                );
+            }
             say!(
                 "  run id {}, run tag {:#010x}, schema v{}, {} steps, {}",
                 c.run_id,

@@ -8,7 +8,7 @@
 //! this file (or the lines `hil run --controller external` prints) and sets its own iceoryx2
 //! configuration from them.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use shm_schema::{ControlCommand, PlantState, ServiceNames, SCHEMA_VERSION, STEP_NS};
@@ -180,6 +180,22 @@ impl ConnectionInfo {
         f.write_all(b"\n").map_err(fault)?;
         drop(f);
         std::fs::rename(&tmp, path).map_err(fault)
+    }
+
+    /// Writes `config/iceoryx2.toml` under `dir` with the root path and prefix: iceoryx2 reads
+    /// `$PWD/config/iceoryx2.toml` first, so a client in any language started in `dir` gets
+    /// this run's configuration without code (the C example relies on it).
+    pub fn write_iceoryx2_toml(&self, dir: &Path) -> Result<PathBuf, LoopError> {
+        let cfg = dir.join("config");
+        let path = cfg.join("iceoryx2.toml");
+        let fault = |e: std::io::Error| LoopError::Fault(format!("{}: {e}", path.display()));
+        std::fs::create_dir_all(&cfg).map_err(fault)?;
+        let text = format!(
+            "# Written by hil-plant for run {}: this user's iceoryx2 root and prefix.\n[global]\nroot-path = {:?}\nprefix = {:?}\n",
+            self.run_id, self.iceoryx2.root_path, self.iceoryx2.prefix
+        );
+        std::fs::write(&path, text).map_err(fault)?;
+        Ok(path)
     }
 
     /// Reads a connection file.

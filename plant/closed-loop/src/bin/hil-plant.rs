@@ -112,7 +112,8 @@ struct Args {
     #[arg(long, value_enum, default_value_t = ControllerKind::Builtin)]
     controller: ControllerKind,
     /// Write what an external controller needs to attach (service names, type names, the
-    /// iceoryx2 root and prefix) to this JSON file once the services exist.
+    /// iceoryx2 root and prefix) to this JSON file once the services exist, and the root and
+    /// prefix as config/iceoryx2.toml beside it.
     #[arg(long)]
     connection_file: Option<PathBuf>,
 }
@@ -211,14 +212,15 @@ fn run(args: Args) -> Result<u8, LoopError> {
     let mut lp = ClosedLoop::new(setup, Link::Shm(link), opts)?;
     let total = lp.total_steps();
     if let Some(path) = &args.connection_file {
-        ConnectionInfo::for_run(
+        let info = ConnectionInfo::for_run(
             &args.run_id,
             args.pacing,
             total,
             args.connect_timeout_ms,
             args.watchdog_ms,
-        )?
-        .write(path)?;
+        )?;
+        info.write_iceoryx2_toml(path.parent().unwrap_or(std::path::Path::new(".")))?;
+        info.write(path)?;
         if args.progress {
             let mut out = std::io::stdout();
             let _ = writeln!(out, "listening {}", path.display());
