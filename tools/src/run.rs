@@ -589,6 +589,15 @@ fn loop_options(args: &Args, run_id: &str, out: &Path) -> LoopOptions {
 /// Refuses, before any work, what the options cannot honour together.
 fn check_args(args: &Args) -> anyhow::Result<()> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
+    if let Some(t) = args.connect_timeout_s {
+        let r = closed_loop::CONNECT_TIMEOUT_MS;
+        let (min_s, max_s) = (*r.start() as f64 / 1e3, *r.end() as f64 / 1e3);
+        if !(t.is_finite() && (min_s..=max_s).contains(&t)) {
+            return bad(format!(
+                "--connect-timeout-s {t}: allowed {min_s}..={max_s} s"
+            ));
+        }
+    }
     loop_options(args, "check", Path::new(""))
         .validate()
         .map_err(loop_error)?;
@@ -604,14 +613,6 @@ fn check_args(args: &Args) -> anyhow::Result<()> {
         if let Some((flag, _)) = shm_only.iter().find(|(_, set)| *set) {
             return bad(format!(
                 "{flag} applies to the two processes over shared memory; it cannot be honoured with --transport in-process (drop it, or use --transport shm)"
-            ));
-        }
-    }
-    if let Some(t) = args.connect_timeout_s {
-        let max_s = *closed_loop::CONNECT_TIMEOUT_MS.end() / 1000;
-        if !(t.is_finite() && t > 0.0 && t <= max_s as f64) {
-            return bad(format!(
-                "--connect-timeout-s {t}: allowed more than 0 up to {max_s} s"
             ));
         }
     }

@@ -526,3 +526,38 @@ fn map_with_bad_gear_train_files_exits_2_naming_file_key_value_and_rule() {
         );
     }
 }
+
+#[test]
+fn run_external_with_builtin_controller_options_or_a_bad_connect_timeout_exits_2() {
+    let root = scratch("external-bad");
+    let out = root.join("out");
+    let out = out.to_str().unwrap();
+    for (extra, pieces) in [
+        (
+            vec!["--controller", "external", "--calibration", "x"],
+            vec![
+                "--calibration",
+                "built-in controller",
+                "--controller builtin",
+            ],
+        ),
+        (
+            vec!["--controller", "external", "--transport", "in-process"],
+            vec!["--transport in-process", "--controller external"],
+        ),
+        (
+            vec!["--controller", "external", "--connect-timeout-s", "0"],
+            vec!["--connect-timeout-s 0", "allowed"],
+        ),
+        (
+            vec!["--controller", "external", "--connect-timeout-s", "NaN"],
+            vec!["--connect-timeout-s NaN", "allowed"],
+        ),
+    ] {
+        let mut args = vec!["run", "--duration", "1", "--out", out];
+        args.extend(extra);
+        assert_bad_input(&hil(&args, &root), &pieces);
+    }
+    let o = hil(&["bindings"], &root);
+    assert_bad_input(&o, &["--python DIR", "--c DIR"]);
+}
