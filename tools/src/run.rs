@@ -1,5 +1,9 @@
 //! `hil run`: the plant and the controller in closed loop over a drive cycle.
 //!
+//! With `--controller external` only the plant is spawned: it writes `connection.json` (and
+//! `config/iceoryx2.toml`) into the run directory, this command prints what a controller needs
+//! to attach, and the plant waits up to `--connect-timeout-s` for one the user starts.
+//!
 //! Over shared memory (the default) it spawns `hil-plant` and `hil-controller` (found next to
 //! this executable) as children in their own process group, waits for them to connect, shows
 //! progress, forwards SIGINT/SIGTERM/SIGHUP to the plant (which then writes its summary and
@@ -51,7 +55,7 @@ pub struct Args {
     /// Drive cycle: `ftp72` or a CSV path (time_s,speed_kmh).
     #[arg(long, default_value = "ftp72")]
     pub cycle: String,
-    /// Line-pressure strategy.
+    /// Line-pressure strategy of the built-in controller (an external one runs its own).
     #[arg(long, value_enum, default_value_t = Strategy::Existing)]
     pub strategy: Strategy,
     /// lockstep (deterministic, as fast as possible) or realtime (1 ms absolute deadlines).
@@ -343,12 +347,7 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
         "--pacing",
         args.pacing.as_str(),
     ])
-    .args([
-        "--wait",
-        args.wait.as_str(),
-        "--strategy",
-        strategy.as_str(),
-    ])
+    .args(["--wait", args.wait.as_str()])
     .arg("--out")
     .arg(out)
     .args(["--trace-decimation", &args.trace_decimation.to_string()])
@@ -360,7 +359,11 @@ pub fn run_shm(args: &Args, run_id: &str, out: &Path) -> anyhow::Result<ShmRun> 
     .args(["--controller", args.controller.as_str()])
     .arg("--progress");
     if external {
+        // Whatever the user's controller runs is what the summary reports; the plant expects
+        // no particular strategy of it.
         pc.arg("--connection-file").arg(out.join(CONNECTION_FILE));
+    } else {
+        pc.args(["--strategy", strategy.as_str()]);
     }
     if args.strict_trace {
         pc.arg("--strict-trace");
