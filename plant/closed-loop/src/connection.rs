@@ -3,7 +3,7 @@
 //!
 //! A controller written outside this repository (Python, C, another Rust program) must open the
 //! run's four services with the same iceoryx2 configuration as the plant, whose root path and
-//! shared-memory prefix are private to the user ([`shm_transport::userconf`]). The plant writes
+//! shared-memory prefix are private to the user (chosen by [`shm_transport::userconf`]). The plant writes
 //! the values it uses, as it uses them, so that a client never re-derives the rule: it reads
 //! this file (or the lines `hil run --controller external` prints) and sets its own iceoryx2
 //! configuration from them.
@@ -110,16 +110,18 @@ pub struct Sizes {
 }
 
 impl ConnectionInfo {
-    /// The connection of run `run_id` with this process's iceoryx2 configuration.
+    /// The connection of run `run_id` whose plant node uses iceoryx2 root `root_path` and
+    /// prefix `prefix` (take them from the plant's link, [`shm_transport::Duplex::root_and_prefix`],
+    /// so that the file says what the plant really uses, whatever rule chose them).
     pub fn for_run(
         run_id: &str,
+        (root_path, prefix): (String, String),
         pacing: Pacing,
         total_steps: u64,
         connect_timeout_ms: u64,
         watchdog_ms: u64,
     ) -> Result<Self, LoopError> {
         let n = ServiceNames::for_run(run_id).map_err(LoopError::BadInput)?;
-        let c = shm_transport::user_config().map_err(|e| LoopError::BadInput(e.to_string()))?;
         let p = shm_transport::PUBSUB;
         Ok(Self {
             run_id: run_id.to_string(),
@@ -153,8 +155,8 @@ impl ConnectionInfo {
                 safe_overflow: p.safe_overflow,
             },
             iceoryx2: Iceoryx2Config {
-                root_path: c.global.root_path().to_string(),
-                prefix: c.global.prefix.to_string(),
+                root_path,
+                prefix,
                 version: shm_transport::iceoryx2_version(),
             },
         })

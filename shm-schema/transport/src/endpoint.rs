@@ -282,6 +282,13 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
         })
     }
 
+    /// The iceoryx2 root path (with its trailing `/`) and shared-memory prefix this side's node
+    /// was created with: what a client in another process must use to reach these services.
+    pub fn root_and_prefix(&self) -> (String, String) {
+        let g = &self.node.config().global;
+        (g.root_path().to_string(), g.prefix.to_string())
+    }
+
     /// The wait strategy in use.
     pub fn wait_strategy(&self) -> WaitStrategy {
         self.wait

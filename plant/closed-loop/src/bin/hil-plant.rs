@@ -209,11 +209,13 @@ fn run(args: Args) -> Result<u8, LoopError> {
             args.run_id
         ))
     })?;
+    let iceoryx2_domain = link.root_and_prefix();
     let mut lp = ClosedLoop::new(setup, Link::Shm(link), opts)?;
     let total = lp.total_steps();
     if let Some(path) = &args.connection_file {
         let info = ConnectionInfo::for_run(
             &args.run_id,
+            iceoryx2_domain,
             args.pacing,
             total,
             args.connect_timeout_ms,
