@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use hil_tools::{
-    bench, bench_test, compare, doctor, exit, fmu, golden, map, ool, run, soak, study,
+    bench, bench_test, bindings, compare, doctor, exit, fmu, golden, map, ool, run, soak, study,
 };
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
@@ -44,6 +44,8 @@ enum Command {
     Soak(soak::Args),
     /// Pack the plant as an FMI 3.0 co-simulation FMU.
     Fmu(fmu::Args),
+    /// Generate the wire contract for Python (ctypes) and C from the Rust definitions.
+    Bindings(bindings::Args),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +62,7 @@ fn main() -> ExitCode {
         Command::Ool(a) => ool::main(a),
         Command::Soak(a) => soak::main(a),
         Command::Fmu(a) => fmu::main(a),
+        Command::Bindings(a) => bindings::main(a),
     };
     match result {
         Ok(code) => code,

@@ -36,8 +36,39 @@ const OPEN_ATTEMPTS: u32 = 12;
 /// First back-off between attempts; doubled on each retry up to [`OPEN_BACKOFF_MAX`].
 const OPEN_BACKOFF_FIRST: Duration = Duration::from_millis(1);
 const OPEN_BACKOFF_MAX: Duration = Duration::from_millis(100);
-/// Samples a subscriber queues. Late answers of a real-time run are drained as stale.
-const SUBSCRIBER_BUFFER: usize = 4;
+/// The settings every side opens a run's publish-subscribe services with. iceoryx2 refuses to
+/// open a service with settings other than its creator's, so a client in another language must
+/// use these values too (the plant writes them into the run's connection file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubSettings {
+    /// One writer per direction: a second controller on a run's command service is refused.
+    pub max_publishers: usize,
+    /// Subscribers of the state service: the controller and one observer.
+    pub state_max_subscribers: usize,
+    /// Subscribers of the command service: the plant.
+    pub command_max_subscribers: usize,
+    /// Samples a subscriber queues. Late answers of a real-time run are drained as stale.
+    pub subscriber_buffer: usize,
+    /// No history: a late joiner does not get old states.
+    pub history_size: usize,
+    /// A full subscriber queue drops its oldest sample instead of blocking the sender.
+    pub safe_overflow: bool,
+}
+
+/// The settings of this project's services.
+pub const PUBSUB: PubSubSettings = PubSubSettings {
+    max_publishers: 1,
+    state_max_subscribers: 2,
+    command_max_subscribers: 1,
+    subscriber_buffer: 4,
+    history_size: 0,
+    safe_overflow: true,
+};
+
+/// The iceoryx2 version this binary was built with (both sides of a run must use the same).
+pub fn iceoryx2_version() -> String {
+    iceoryx2_bb_elementary::package_version::PackageVersion::get().to_string()
+}
 /// How often a blocked wait looks at the termination flag.
 const WAIT_SLICE_NS: u64 = 10_000_000;
 /// Hybrid wait: bounds of the spin before blocking, ns. The budget doubles after a sample
@@ -168,6 +199,8 @@ pub struct Duplex<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend +
     adapt: Adapt,
     /// This side.
     side: Side,
+    /// The peer raises its about-to-block flag (see crate::wake): notify only when it is raised.
+    gate_notify: bool,
     /// The listener's socket (-1 without a listener), polled with a precise timeout.
     listener_fd: i32,
     /// The run's "about to block" flags: a send notifies only a peer that blocks.
@@ -319,12 +352,11 @@ fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
     retry(&format!("publish-subscribe service '{name}'"), || {
         node.service_builder(&sn)
             .publish_subscribe::<T>()
-            // One writer per direction: a second controller on a run's command service is refused.
-            .max_publishers(1)
+            .max_publishers(PUBSUB.max_publishers)
             .max_subscribers(max_subscribers)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(PUBSUB.subscriber_buffer)
+            .history_size(PUBSUB.history_size)
+            .enable_safe_overflow(PUBSUB.safe_overflow)
             .open_or_create()
     })
 }
@@ -361,6 +393,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             Side::Plant => WakeFlags::create(&prefix)?,
             Side::Controller => retry("wake flags", || WakeFlags::open(&prefix))?,
         };
+        wake.announce(side);
         let node = retry("node", || {
             NodeBuilder::new()
                 .name(&node_name)
@@ -386,15 +419,16 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             ),
             _ => None,
         };
-        let state_subs = 2;
+        let (state_subs, command_subs) =
+            (PUBSUB.state_max_subscribers, PUBSUB.command_max_subscribers);
         let (tx_subs, rx_subs) = match side {
-            Side::Plant => (state_subs, 1),
-            Side::Controller => (1, state_subs),
+            Side::Plant => (state_subs, command_subs),
+            Side::Controller => (command_subs, state_subs),
         };
         let rx_service = open_pubsub::<Rx>(&node, rx.0, rx_subs)?;
         let subscriber = rx_service
             .subscriber_builder()
-            .buffer_size(SUBSCRIBER_BUFFER)
+            .buffer_size(PUBSUB.subscriber_buffer)
             .create()
             .map_err(|e| TransportError::Port(format!("subscriber on '{}': {e:?}", rx.0)))?;
         let tx_service = open_pubsub::<Tx>(&node, tx.0, tx_subs)?;
@@ -426,11 +460,19 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             adapt: Adapt::new(),
             side,
             listener_fd,
+            gate_notify: false,
             wake,
             published_run,
             prefix,
             node,
         })
+    }
+
+    /// The iceoryx2 root path (with its trailing `/`) and shared-memory prefix this side's node
+    /// was created with: what a client in another process must use to reach these services.
+    pub fn root_and_prefix(&self) -> (String, String) {
+        let g = &self.node.config().global;
+        (g.root_path().to_string(), g.prefix.to_string())
     }
 
     /// The wait strategy in use.
@@ -448,6 +490,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             let pubs = self.rx_service.dynamic_config().number_of_publishers();
             if subs >= 1 && pubs >= 1 {
                 self.notify_peer = self.tx_event.dynamic_config().number_of_listeners() >= 1;
+                self.gate_notify = self.wake.announced(self.side.peer());
                 return Ok(());
             }
             if let Some(sig) = termination_signal() {
@@ -476,7 +519,7 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             .write_payload(value)
             .send()
             .map_err(|e| TransportError::Send(format!("{e:?}")))?;
-        if self.notify_peer && self.wake.is_blocking(self.side.peer()) {
+        if self.notify_peer && (!self.gate_notify || self.wake.is_blocking(self.side.peer())) {
             self.notifier
                 .notify()
                 .map_err(|e| TransportError::Send(format!("notify: {e:?}")))?;

@@ -20,8 +20,8 @@ mod wait;
 pub mod wake;
 
 pub use endpoint::{
-    cleanup_stale_resources, quiet_iceoryx2_logs, ControllerLink, Duplex, PlantLink, Received,
-    Side, Wait,
+    cleanup_stale_resources, iceoryx2_version, quiet_iceoryx2_logs, ControllerLink, Duplex,
+    PlantLink, PubSubSettings, Received, Side, Wait, PUBSUB,
 };
 pub use userconf::{
     join_run_config, live_run_prefix, run_prefix_path, user_config, user_prefix, user_root_path,

@@ -111,14 +111,30 @@ impl WakeFlags {
         Ok(Self { ptr, owned: None })
     }
 
-    fn flag(&self, side: Side) -> &AtomicU32 {
+    fn word(&self, side: Side, index: usize) -> &AtomicU32 {
         let off = match side {
             Side::Plant => 0,
             Side::Controller => 64,
-        };
-        // SAFETY: the mapping is LEN bytes, page-aligned, alive while self is; offsets 0 and 64
-        // are 4-byte aligned and inside it; only atomics touch it.
+        } + 4 * index;
+        // SAFETY: the mapping is LEN bytes, page-aligned, alive while self is; offsets 0, 4, 64
+        // and 68 are 4-byte aligned and inside it; only atomics touch it.
         unsafe { &*(self.ptr.add(off) as *const AtomicU32) }
+    }
+
+    fn flag(&self, side: Side) -> &AtomicU32 {
+        self.word(side, 0)
+    }
+
+    /// `side` says it raises its flag before every block. A peer that never says so (a client
+    /// written elsewhere, blocking on the event without these flags) is notified after every
+    /// send instead.
+    pub fn announce(&self, side: Side) {
+        self.word(side, 1).store(1, Ordering::SeqCst);
+    }
+
+    /// Whether `side` announced that it raises its flag.
+    pub fn announced(&self, side: Side) -> bool {
+        self.word(side, 1).load(Ordering::SeqCst) == 1
     }
 
     /// `side` is about to block (raised) or has stopped blocking (lowered). Raising is followed
