@@ -12,6 +12,7 @@ pub mod cycle;
 pub mod driver;
 pub mod drivetrain;
 pub mod engine;
+pub mod faults;
 pub mod hydraulics;
 pub mod isg;
 pub mod mode_clutch;
@@ -27,6 +28,6 @@ pub mod vehicle;
 
 pub use config::{ConfigError, PlantConfig};
 pub use cycle::{Cycle, CycleError};
-pub use plant::{Plant, PlantError};
+pub use plant::{ActuatorFaults, Plant, PlantError};
 pub use totals::{EnergyBooks, SlipEvent, Totals};
 pub use trace::TraceRow;

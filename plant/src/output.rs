@@ -75,6 +75,9 @@ pub struct TraceOptions {
     pub channel_rows: usize,
     /// Fault injection for tests: the writer sleeps this long after each row, us.
     pub writer_delay_us: u64,
+    /// Append a last column `fault`: the injected faults active in the row's step (bit i:
+    /// fault i of the scenario). Only runs with faults have it.
+    pub fault_column: bool,
 }
 
 impl TraceOptions {
@@ -86,6 +89,7 @@ impl TraceOptions {
             t0_s: 0.0,
             channel_rows: TRACE_CHANNEL_ROWS,
             writer_delay_us: 0,
+            fault_column: false,
         }
     }
 }
@@ -239,7 +243,7 @@ pub struct TraceStats {
 
 /// The loop's side of the trace writer.
 pub struct TraceWriter {
-    tx: Option<Sender<TraceRow>>,
+    tx: Option<Sender<(TraceRow, u32)>>,
     handle: Option<JoinHandle<io::Result<u64>>>,
     path: PathBuf,
     decimation: u64,
@@ -271,16 +275,21 @@ impl TraceWriter {
         }
         let file = create_nofollow(path).map_err(io_err(path))?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
-        write_header(&mut out).map_err(io_err(path))?;
-        let (tx, rx) = bounded::<TraceRow>(opts.channel_rows.max(1));
-        let (t0_s, delay) = (opts.t0_s, opts.writer_delay_us);
+        write_header(&mut out, opts.fault_column).map_err(io_err(path))?;
+        let (tx, rx) = bounded::<(TraceRow, u32)>(opts.channel_rows.max(1));
+        let (t0_s, delay, fault_column) = (opts.t0_s, opts.writer_delay_us, opts.fault_column);
         let handle = std::thread::Builder::new()
             .name("trace-writer".into())
             .spawn(move || {
                 let mut written = 0u64;
-                for row in rx.iter() {
+                for (row, fault) in rx.iter() {
                     write!(out, "{:.3},", t0_s + row.time_s)?;
-                    row.write_csv(&mut out)?;
+                    if fault_column {
+                        row.write_csv_fields(&mut out)?;
+                        writeln!(out, ",{fault}")?;
+                    } else {
+                        row.write_csv(&mut out)?;
+                    }
                     written += 1;
                     if delay > 0 {
                         std::thread::sleep(std::time::Duration::from_micros(delay));
@@ -299,14 +308,20 @@ impl TraceWriter {
     /// allocates; blocks only under [`Backpressure::Wait`] while the writer is behind.
     #[inline]
     pub fn offer(&mut self, step: u64, row: &TraceRow) {
+        self.offer_with_faults(step, row, 0);
+    }
+
+    /// [`TraceWriter::offer`] with the step's active-fault mask for the `fault` column.
+    #[inline]
+    pub fn offer_with_faults(&mut self, step: u64, row: &TraceRow, fault: u32) {
         let Some(tx) = &self.tx else { return };
         if !step.is_multiple_of(self.decimation) {
             return;
         }
         self.offered += 1;
         let kept = match self.backpressure {
-            Backpressure::Wait => tx.send(*row).map_err(|SendError(_)| ()),
-            Backpressure::Drop => tx.try_send(*row).map_err(|e| match e {
+            Backpressure::Wait => tx.send((*row, fault)).map_err(|SendError(_)| ()),
+            Backpressure::Drop => tx.try_send((*row, fault)).map_err(|e| match e {
                 TrySendError::Full(_) | TrySendError::Disconnected(_) => (),
             }),
         };
@@ -341,11 +356,18 @@ impl TraceWriter {
 /// The trace file's first column, before [`TraceRow::HEADER`].
 pub const CYCLE_TIME_COLUMN: &str = "cycle_time_s";
 
-fn write_header(out: &mut impl Write) -> io::Result<()> {
+fn write_header(out: &mut impl Write, fault_column: bool) -> io::Result<()> {
     out.write_all(CYCLE_TIME_COLUMN.as_bytes())?;
     out.write_all(b",")?;
-    TraceRow::write_header(out)
+    if fault_column {
+        writeln!(out, "{},{FAULT_COLUMN}", TraceRow::HEADER.join(","))
+    } else {
+        TraceRow::write_header(out)
+    }
 }
+
+/// The trace file's last column when the run injects faults.
+pub const FAULT_COLUMN: &str = "fault";
 
 /// Writes `summary.json` (pretty, stable key order) atomically and returns its path.
 pub fn write_summary(dir: &Path, summary: &RunSummary) -> Result<PathBuf, OutputError> {

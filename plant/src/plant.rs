@@ -113,6 +113,32 @@ pub struct Plant {
     mode_clutch_slipping: bool,
     mode_clutch_held_in_hev: bool,
     totals: Totals,
+    /// Injected actuator faults in force (all nominal unless a scenario sets them).
+    actuator: ActuatorFaults,
+    /// C_i of each element slot and of the mode clutch (last) as configured, N m/Pa.
+    capacity_nominal_nm_per_pa: [f64; MAX_ELEMENTS + 1],
+}
+
+/// Actuator faults the plant can be put in between steps (fault injection): a worn MOP, a
+/// friction element whose coefficient dropped, a battery whose discharge power is limited.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatorFaults {
+    /// Fraction of the MOP's nominal flow it delivers (1 nominal).
+    pub mop_flow_fraction: f64,
+    /// Friction coefficient factor of each element slot, the mode clutch last (1 nominal).
+    pub capacity_factor: [f64; MAX_ELEMENTS + 1],
+    /// Upper bound on the battery's discharge power, W (infinite nominal).
+    pub discharge_limit_w: f64,
+}
+
+impl Default for ActuatorFaults {
+    fn default() -> Self {
+        Self {
+            mop_flow_fraction: 1.0,
+            capacity_factor: [1.0; MAX_ELEMENTS + 1],
+            discharge_limit_w: f64::INFINITY,
+        }
+    }
 }
 
 #[inline]
@@ -216,7 +242,13 @@ impl Plant {
             mode_clutch_slipping: false,
             mode_clutch_held_in_hev: false,
             totals: Totals::new(battery_state.soc, p.transmission.slip_event_log_capacity),
+            actuator: ActuatorFaults::default(),
+            capacity_nominal_nm_per_pa: [0.0; MAX_ELEMENTS + 1],
         };
+        for i in 0..MAX_ELEMENTS {
+            plant.capacity_nominal_nm_per_pa[i] = plant.transmission.elements[i].capacity_nm_per_pa;
+        }
+        plant.capacity_nominal_nm_per_pa[MAX_ELEMENTS] = plant.mode_clutch.capacity_nm_per_pa;
         plant.input_inertia_kgm2 = plant.inertias()[1];
         plant.refresh_battery();
         plant
@@ -249,13 +281,36 @@ impl Plant {
             .step(&mut self.driver_state, &self.cycle, 0.0, v, 0.0);
     }
 
+    /// Puts the plant's actuators in `f` from the next step on (fault onset or clearance;
+    /// between steps, no allocation). Element slots beyond the gear train's are ignored.
+    pub fn set_actuator_faults(&mut self, f: &ActuatorFaults) {
+        if f.mop_flow_fraction != self.actuator.mop_flow_fraction {
+            self.hydraulics.set_mop_flow_fraction(f.mop_flow_fraction);
+        }
+        for i in 0..MAX_ELEMENTS {
+            self.transmission.elements[i].capacity_nm_per_pa =
+                self.capacity_nominal_nm_per_pa[i] * f.capacity_factor[i];
+        }
+        self.mode_clutch.capacity_nm_per_pa =
+            self.capacity_nominal_nm_per_pa[MAX_ELEMENTS] * f.capacity_factor[MAX_ELEMENTS];
+        self.actuator = *f;
+        self.refresh_battery();
+    }
+
+    /// The actuator faults in force.
+    pub fn actuator_faults(&self) -> &ActuatorFaults {
+        &self.actuator
+    }
+
     fn refresh_battery(&mut self) {
         let soc = self.battery_state.soc;
         let (e, r) = self.battery.ocv_and_resistance(soc);
         self.battery_now = [
             e,
             r,
-            self.battery.max_discharge_at_w(soc, e, r),
+            self.battery
+                .max_discharge_at_w(soc, e, r)
+                .min(self.actuator.discharge_limit_w),
             self.battery.max_charge_at_w(soc, e, r),
         ];
     }

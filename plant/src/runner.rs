@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use shm_schema::{ControlCommand, Header, PlantState, Strategy, SCHEMA_VERSION, STEP_S};
 use xxhash_rust::xxh3::Xxh3;
 
+use crate::faults::{FaultRecord, FaultSet};
 pub use crate::summary::{
     ControllerIdentity, ExitReason, FailsafeRecord, LatencyFigures, Pacing, Rejections, RunInfo,
     RunSummary, Transport, WaitUsed,
@@ -207,6 +208,9 @@ pub struct PlantRunner {
     second_digests: Vec<u64>,
     row_pending: bool,
     tracking: Tracking,
+    faults: FaultSet,
+    /// Faults active in the step being integrated (the trace's `fault` column).
+    step_fault_mask: u32,
 }
 
 /// Speed-tracking books: the largest speed error and the steps outside EPA's band.
@@ -239,13 +243,44 @@ impl PlantRunner {
             second_digests: Vec::with_capacity((total / STEPS_PER_SECOND + 2) as usize),
             row_pending: false,
             tracking: Tracking::default(),
+            faults: FaultSet::none(),
+            step_fault_mask: 0,
         }
+    }
+
+    /// Injects `faults` from step 0 on (before the first step).
+    pub fn set_faults(&mut self, faults: FaultSet) {
+        self.faults = faults;
+    }
+
+    /// True when faults are injected.
+    pub fn has_faults(&self) -> bool {
+        !self.faults.is_empty()
+    }
+
+    /// Where each injected fault acted so far.
+    pub fn fault_records(&self) -> Vec<FaultRecord> {
+        self.faults.records()
+    }
+
+    /// Faults active in the last step integrated (bit i: fault i), as in the trace.
+    #[inline]
+    pub fn step_fault_mask(&self) -> u32 {
+        self.step_fault_mask
     }
 
     /// Sensors for step k with this run's tag and the plant-side fault flags of the last step.
     #[inline]
     pub fn state(&mut self) -> PlantState {
         let mut s = self.plant.sensors();
+        if !self.faults.is_empty() {
+            let mut act = *self.plant.actuator_faults();
+            if self.faults.prepare(self.plant.step_index(), &s, &mut act) {
+                self.plant.set_actuator_faults(&act);
+                s = self.plant.sensors();
+            }
+            self.faults.apply_sensors(&mut s);
+        }
         s.header.run_tag = self.run_tag;
         s.fault_flags |= self.fault_flags;
         self.last_gear = s.gear;
@@ -360,15 +395,34 @@ impl PlantRunner {
         );
         let k = self.plant.step_index();
         self.fault_flags = 0;
-        let good = match cmd {
-            Some(c) => {
-                if self.validate(c, k) {
-                    true
-                } else {
+        let mut rejected_now = false;
+        let linked;
+        let cmd = if self.faults.is_empty() {
+            cmd
+        } else {
+            // Link faults act on what the controller sent for step k, once validated.
+            let valid = match cmd {
+                Some(c) if self.validate(c, k) => Some(*c),
+                Some(_) => {
                     self.fault_flags |= PlantState::FAULT_COMMAND_REJECTED;
-                    false
+                    rejected_now = true;
+                    None
                 }
+                None => None,
+            };
+            linked = self.faults.apply_link(k, valid);
+            self.step_fault_mask = self.faults.active_mask();
+            linked.as_ref()
+        };
+        let good = match cmd {
+            // Validated before the link faults when there are any (a delayed command answers
+            // step k - d).
+            Some(c) if !self.faults.is_empty() || self.validate(c, k) => true,
+            Some(_) => {
+                self.fault_flags |= PlantState::FAULT_COMMAND_REJECTED;
+                false
             }
+            None if rejected_now => false,
             None => {
                 if !self.in_failsafe {
                     self.counters.late += 1;
@@ -399,7 +453,7 @@ impl PlantRunner {
             }
         }
         let header = Header::new(k, self.run_tag);
-        let used = if self.in_failsafe {
+        let mut used = if self.in_failsafe {
             self.counters.failsafe_steps += 1;
             self.fault_flags |= PlantState::FAULT_FAILSAFE;
             ControlCommand::failsafe(header, self.last_gear)
@@ -410,6 +464,7 @@ impl PlantRunner {
                 None => ControlCommand::failsafe(header, self.last_gear),
             }
         };
+        self.faults.apply_command(&mut used);
         self.plant.step(&used);
         self.row_pending = true;
     }
@@ -423,6 +478,11 @@ impl PlantRunner {
         let row = self.plant.trace_row();
         self.book_tracking(&row);
         row.hash_into(&mut self.second);
+        if self.step_fault_mask != 0 {
+            // Only faulted steps hash their fault column, so that a run without faults keeps
+            // the digest it always had.
+            self.second.update(&self.step_fault_mask.to_le_bytes());
+        }
         if self.plant.step_index().is_multiple_of(STEPS_PER_SECOND) {
             let d = self.second.digest();
             self.second_digests.push(d);
@@ -583,6 +643,7 @@ impl PlantRunner {
             soc_correction_g,
             speed_error_max_kmh: self.speed_error_max_kmh(),
             out_of_band_s: self.out_of_band_s(),
+            faults: self.faults.records(),
         }
     }
 }
@@ -653,6 +714,11 @@ pub struct RunnerInputs {
     pub t1_s: Option<f64>,
     /// Slice length, s (instead of t1).
     pub duration_s: Option<f64>,
+    /// A plant configuration already in memory (scenario overrides); used instead of
+    /// `plant_config` when set.
+    pub config: Option<Box<crate::config::PlantConfig>>,
+    /// Faults to inject (none by default).
+    pub faults: crate::faults::FaultSet,
 }
 
 /// A runner ready to step, with what its summary needs.
@@ -708,9 +774,10 @@ impl RunnerSetup {
         run_tag: u32,
         watchdog_steps: u64,
     ) -> Result<Self, SetupError> {
-        let cfg = match &inputs.plant_config {
-            Some(p) => crate::config::PlantConfig::load(p)?,
-            None => crate::config::PlantConfig::builtin()?,
+        let cfg = match (&inputs.config, &inputs.plant_config) {
+            (Some(c), _) => (**c).clone(),
+            (None, Some(p)) => crate::config::PlantConfig::load(p)?,
+            (None, None) => crate::config::PlantConfig::builtin()?,
         };
         let runner_cfg = match &inputs.runner_config {
             Some(p) => RunnerConfig::load(p)?,
@@ -750,6 +817,7 @@ impl RunnerSetup {
             watchdog_steps,
         )?;
         setup.config_sources = cfg.sources.clone();
+        setup.runner.set_faults(inputs.faults.clone());
         Ok(setup)
     }
 

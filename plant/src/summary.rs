@@ -375,6 +375,9 @@ pub struct RunSummary {
     /// +-1 s), s: greater than 0 when the vehicle could not follow the cycle.
     #[serde(default)]
     pub out_of_band_s: f64,
+    /// Injected faults (scenarios): target, kind, value, and the steps each began and cleared.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultRecord>,
 }
 
 impl RunSummary {

@@ -143,6 +143,20 @@ macro_rules! trace_row {
 
             /// Writes the row as one CSV line (no allocation beyond the writer's buffer).
             pub fn write_csv(&self, w: &mut impl Write) -> io::Result<()> {
+                self.write_csv_fields(w)?;
+                w.write_all(b"\n")
+            }
+
+            /// The value of the field named `field` as f64 (None: no such field).
+            pub fn value(&self, field: &str) -> Option<f64> {
+                match field {
+                    $(stringify!($field) => Some(self.$field as f64),)*
+                    _ => None,
+                }
+            }
+
+            /// Writes the row's fields, comma separated, without the line end.
+            pub fn write_csv_fields(&self, w: &mut impl Write) -> io::Result<()> {
                 for pos in 0..Self::COLUMNS {
                     if pos > 0 {
                         w.write_all(b",")?;
@@ -152,7 +166,7 @@ macro_rules! trace_row {
                         _ => unreachable!("columns_in_order checked every position"),
                     }
                 }
-                w.write_all(b"\n")
+                Ok(())
             }
 
             /// Hands each field's digest bytes to `feed`: 64-bit fields first, then the

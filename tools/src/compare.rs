@@ -143,6 +143,7 @@ fn run_one(args: &Args, strategy: Strategy, run_id: &str, dir: &Path) -> Result<
                 t0_s: args.t0,
                 t1_s: None,
                 duration_s: args.duration,
+                ..RunnerInputs::default()
             },
             calibration: args.calibration.clone(),
             strategy,

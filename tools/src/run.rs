@@ -128,6 +128,7 @@ impl Args {
             t0_s: self.t0,
             t1_s: self.t1,
             duration_s: self.duration,
+            ..RunnerInputs::default()
         }
     }
 }

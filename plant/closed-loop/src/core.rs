@@ -339,6 +339,7 @@ impl ClosedLoop {
                         t0_s,
                         channel_rows: opts.trace_channel_rows,
                         writer_delay_us: opts.trace_writer_delay_us,
+                        fault_column: runner.has_faults(),
                     },
                 )
                 // Before the first step: the user can fix it before the run.
@@ -614,7 +615,8 @@ impl ClosedLoop {
         if self.timed {
             self.hists.plant_step.record(t_stepped - t_exec);
         }
-        self.writer.offer(k, &row);
+        self.writer
+            .offer_with_faults(k, &row, self.runner.step_fault_mask());
         if let Some(p) = &self.progress {
             p.store(k + 1, Ordering::Relaxed);
         }

@@ -7,7 +7,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use closed_loop::{InProcessSpec, LoopOptions};
-use shm_schema::Strategy;
+use plant::faults::{FaultKind, FaultSet, FaultSpec, FaultTarget, SENSORS};
+use shm_schema::{Strategy, MAX_ELEMENTS};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
@@ -25,8 +26,12 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// The counter is global: the tests of this file take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn the_loop_step_does_not_allocate_through_launch_shifts_and_mode_change() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for strategy in [Strategy::Existing, Strategy::Optimal] {
         for measure_latency in [false, true] {
             let mut spec = InProcessSpec::new("ftp72", strategy, "noalloc");
@@ -58,5 +63,119 @@ fn the_loop_step_does_not_allocate_through_launch_shifts_and_mode_change() {
             assert!(out.summary.shifts > 0, "the slice shifts");
             assert!(out.summary.mode_changes > 0, "the slice changes mode");
         }
+    }
+}
+
+/// One fault of every family, each switching on and off inside the slice.
+fn every_fault() -> FaultSet {
+    let sensor = |n: &str| FaultTarget::Sensor(SENSORS.iter().position(|(s, _)| *s == n).unwrap());
+    let f = |target, kind, value, start_step, end_step| FaultSpec {
+        target,
+        kind,
+        value,
+        start_step,
+        end_step,
+    };
+    let specs = [
+        f(
+            sensor("output_speed_rad_s"),
+            FaultKind::Noise,
+            Some(2.0),
+            1_000,
+            25_000,
+        ),
+        f(
+            sensor("input_speed_rad_s"),
+            FaultKind::Dropout,
+            None,
+            8_000,
+            8_300,
+        ),
+        f(
+            sensor("atf_temp_c"),
+            FaultKind::Offset,
+            Some(-30.0),
+            2_000,
+            20_000,
+        ),
+        f(sensor("soc"), FaultKind::Stuck, None, 3_000, 9_000),
+        f(
+            sensor("line_pressure_pa"),
+            FaultKind::Scale,
+            Some(0.9),
+            4_000,
+            6_000,
+        ),
+        f(
+            FaultTarget::Lcsv,
+            FaultKind::Stuck,
+            Some(0.6),
+            12_000,
+            12_500,
+        ),
+        f(FaultTarget::Eop, FaultKind::Fail, None, 0, 30_000),
+        f(FaultTarget::Mop, FaultKind::Scale, Some(0.7), 5_000, 15_000),
+        f(
+            FaultTarget::Clutch(0),
+            FaultKind::Scale,
+            Some(0.8),
+            6_000,
+            16_000,
+        ),
+        f(
+            FaultTarget::Clutch(MAX_ELEMENTS),
+            FaultKind::Scale,
+            Some(0.8),
+            6_000,
+            16_000,
+        ),
+        f(
+            FaultTarget::Battery,
+            FaultKind::Limit,
+            Some(8_000.0),
+            7_000,
+            17_000,
+        ),
+        f(
+            FaultTarget::Commands,
+            FaultKind::Delay,
+            Some(5.0),
+            10_000,
+            11_000,
+        ),
+        f(FaultTarget::Commands, FaultKind::Drop, None, 20_000, 20_050),
+    ];
+    let named: Vec<(String, FaultSpec)> = specs
+        .iter()
+        .map(|s| (format!("{:?}", s.target), *s))
+        .collect();
+    FaultSet::new(&named, 7).expect("faults")
+}
+
+#[test]
+fn the_loop_step_does_not_allocate_while_faults_come_and_go() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for strategy in [Strategy::Existing, Strategy::Optimal] {
+        let mut spec = InProcessSpec::new("ftp72", strategy, "noalloc-faults");
+        spec.inputs.t0_s = Some(340.0);
+        spec.inputs.duration_s = Some(30.0);
+        spec.inputs.faults = every_fault();
+        let mut lp = spec.build().expect("loop");
+        assert!(lp.step().is_some());
+        let before = ALLOCS.load(Ordering::Relaxed);
+        let mut faulted = 0u64;
+        while lp.step().is_some() {
+            faulted += u64::from(lp.runner().step_fault_mask() != 0);
+        }
+        let after = ALLOCS.load(Ordering::Relaxed);
+        assert!(faulted > 25_000, "faults were active ({faulted} steps)");
+        assert_eq!(
+            after - before,
+            0,
+            "allocations inside ClosedLoop::step with faults ({strategy})"
+        );
+        let out = lp.finish().expect("finish");
+        assert_eq!(out.summary.faults.len(), 13);
+        assert!(out.summary.faults.iter().all(|r| r.start_step.is_some()));
     }
 }

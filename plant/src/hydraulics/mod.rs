@@ -200,6 +200,11 @@ impl Hydraulics {
     pub fn mop(&self) -> &Mop {
         &self.mop
     }
+
+    /// The MOP delivering `fraction` of its nominal flow ([`Mop::set_flow_fraction`]).
+    pub fn set_mop_flow_fraction(&mut self, fraction: f64) {
+        self.mop.set_flow_fraction(fraction);
+    }
     /// The electric oil pump.
     pub fn eop(&self) -> &Eop {
         &self.eop

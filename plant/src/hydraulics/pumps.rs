@@ -78,6 +78,13 @@ impl Mop {
         }
     }
 
+    /// Scales the delivered flow to `fraction` of the nominal eta_vol D / (2 pi) (a worn pump
+    /// losing volumetric efficiency; 1 restores it). Shaft torque is unchanged: it follows the
+    /// geometric displacement. Not for the hot path of a step (fault onset and clearance).
+    pub fn set_flow_fraction(&mut self, fraction: f64) {
+        self.flow_per_rad = self.volumetric_efficiency * self.displacement_m3_per_rad * fraction;
+    }
+
     /// Delivered flow at input-shaft speed `input_speed_rad_s`, m^3/s.
     pub fn flow_m3_s(&self, input_speed_rad_s: f64) -> f64 {
         self.flow_per_rad * forward(input_speed_rad_s)

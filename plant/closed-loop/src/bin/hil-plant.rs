@@ -177,6 +177,7 @@ fn run(args: Args) -> Result<u8, LoopError> {
         t0_s: args.t0,
         t1_s: args.t1,
         duration_s: args.duration,
+        ..RunnerInputs::default()
     };
     let setup = build_plant(&inputs, &opts)?;
     let fifo = args
