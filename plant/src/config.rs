@@ -492,11 +492,46 @@ impl PlantConfig {
     pub fn builtin() -> Result<Self, ConfigError> {
         let origin = "plant/config/plant.toml (built-in)";
         let plant = PlantParams::from_toml_str(PLANT_TOML, origin)?;
-        Self::assemble(
-            origin.to_string(),
+        Self::builtin_maps(
+            origin,
             plant,
             crate::transmission::GearTrainConfig::default_a6mf2h(),
             crate::hydraulics::HydraulicsParams::builtin()?,
+        )
+    }
+
+    /// The built-in TOML texts of `plant.toml`, `gear_train.toml` and `hydraulics.toml`, in
+    /// that order, so that a caller can change keys and build with
+    /// [`PlantConfig::from_texts`].
+    pub fn builtin_texts() -> [&'static str; 3] {
+        [
+            PLANT_TOML,
+            crate::transmission::gear_train::DEFAULT_GEAR_TRAIN_TOML,
+            crate::hydraulics::params::BUILTIN_TOML,
+        ]
+    }
+
+    /// A configuration from the texts of `plant.toml`, `gear_train.toml` and
+    /// `hydraulics.toml` (each validated as if loaded from the file named `origins[i]`), with
+    /// the built-in maps.
+    pub fn from_texts(texts: [&str; 3], origins: [&str; 3]) -> Result<Self, ConfigError> {
+        let plant = PlantParams::from_toml_str(texts[0], origins[0])?;
+        let gear_train = crate::transmission::GearTrainConfig::from_toml_str(texts[1], origins[1])?;
+        let hydraulics = crate::hydraulics::HydraulicsParams::from_toml_str(texts[2], origins[2])?;
+        Self::builtin_maps(origins[0], plant, gear_train, hydraulics)
+    }
+
+    fn builtin_maps(
+        origin: &str,
+        plant: PlantParams,
+        gear_train: crate::transmission::GearTrainConfig,
+        hydraulics: crate::hydraulics::HydraulicsParams,
+    ) -> Result<Self, ConfigError> {
+        Self::assemble(
+            origin.to_string(),
+            plant,
+            gear_train,
+            hydraulics,
             [
                 (
                     ENGINE_BSFC_CSV,

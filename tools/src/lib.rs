@@ -12,7 +12,9 @@ pub mod golden;
 pub mod map;
 pub mod ool;
 pub mod run;
+pub mod scenario;
 pub mod soak;
 pub mod study;
+pub mod test;
 
 pub use exit::BadInput;

@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, soak, study};
+use hil_tools::{
+    bench, bench_test, compare, doctor, exit, golden, map, ool, run, soak, study, test,
+};
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
 #[derive(Parser)]
@@ -40,6 +42,8 @@ enum Command {
     Ool(ool::Args),
     /// Long real-time run: memory growth, trace rows kept, late commands.
     Soak(soak::Args),
+    /// Run scenario files (faults injected in the plant, expectations checked) to verdicts.
+    Test(test::Args),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +59,7 @@ fn main() -> ExitCode {
         Command::Golden(a) => golden::main(a),
         Command::Ool(a) => ool::main(a),
         Command::Soak(a) => soak::main(a),
+        Command::Test(a) => test::main(a),
     };
     match result {
         Ok(code) => code,
