@@ -253,6 +253,11 @@ impl PlantRunner {
         self.faults = faults;
     }
 
+    /// Consecutive steps up to now without a good command applied.
+    pub fn steps_without_good_command(&self) -> u64 {
+        self.counters.consecutive_missing
+    }
+
     /// True when faults are injected.
     pub fn has_faults(&self) -> bool {
         !self.faults.is_empty()

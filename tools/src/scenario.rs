@@ -406,11 +406,10 @@ fn walk_set(root: &mut toml::Value, path: &str, value: &toml::Value) -> Result<(
                     .iter()
                     .filter_map(|v| v.get("name").and_then(|n| n.as_str()).map(String::from))
                     .collect();
-                let idx = part
-                    .parse::<usize>()
-                    .ok()
-                    .filter(|&j| j < a.len())
-                    .or_else(|| names.iter().position(|n| n == part));
+                let idx = names
+                    .iter()
+                    .position(|n| n == part)
+                    .or_else(|| part.parse::<usize>().ok().filter(|&j| j < a.len()));
                 match idx {
                     Some(j) => &mut a[j],
                     None => {

@@ -647,7 +647,13 @@ impl ClosedLoop {
         let since = match self.failsafe_since_ns {
             Some(s) => s,
             None => {
-                let ms = now.saturating_sub(self.last_good_ns) as f64 / 1e6;
+                // An untimed run (in process, lockstep) reads no clock per step: its silence is
+                // counted in steps of the simulated 1 ms.
+                let ms = if self.timed {
+                    now.saturating_sub(self.last_good_ns) as f64 / 1e6
+                } else {
+                    self.runner.steps_without_good_command() as f64 * STEP_NS as f64 / 1e6
+                };
                 self.runner.set_failsafe_detect_ms(ms);
                 say!(
                     "{}: no good command for {ms:.1} ms (watchdog {} ms): fail-safe from step {k} (t = {:.3} s): LCSV current 0 (Pmax), motor torque 0",
