@@ -44,6 +44,13 @@ pub struct Args {
     /// Run only shard i of N (0-based: the scenarios at sorted positions i, i + N, ...).
     #[arg(long)]
     pub shard: Option<String>,
+    /// Write each scenario's run directory (summary.json, trace.csv with its `fault` column,
+    /// digests.csv) under this folder, named after the scenario file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// With `--out`: keep every N-th step in trace.csv (1 = the full 1 kHz).
+    #[arg(long, default_value_t = 10)]
+    pub trace_decimation: u64,
     /// Merge these `--json` reports (of shards) instead of running anything.
     #[arg(long, num_args = 1.., conflicts_with_all = ["paths", "shard"])]
     pub merge: Vec<PathBuf>,
@@ -127,14 +134,34 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
     Ok((i, n))
 }
 
+/// Wall-time wait for each command of a lockstep scenario over shared memory, ms.
+pub const LOCKSTEP_SHM_WAIT_MS: u64 = 10_000;
+
 fn run_id(index: usize) -> String {
     format!("scen{}-{index}", std::process::id())
 }
 
-/// Runs one scenario to its verdict.
-pub fn run_scenario(s: &Scenario, index: usize) -> Result<ScenarioResult> {
+/// Where a scenario's run directory goes under `--out`: the file's stem.
+fn out_dir(root: &Path, s: &Scenario) -> PathBuf {
+    let stem = Path::new(&s.file)
+        .file_stem()
+        .map_or("scenario".into(), |x| x.to_string_lossy().to_string());
+    root.join(stem)
+}
+
+/// Runs one scenario to its verdict; with `out` = (folder, decimation), writes its run
+/// directory there.
+pub fn run_scenario(
+    s: &Scenario,
+    index: usize,
+    out: Option<(&Path, u64)>,
+) -> Result<ScenarioResult> {
     let mut opts = LoopOptions::new(&run_id(index), &s.cycle);
     opts.pacing = s.pacing;
+    if let Some((root, decimation)) = out {
+        opts.out = Some(out_dir(root, s));
+        opts.trace_decimation = decimation;
+    }
     opts.log_name = format!("hil test {}", s.file);
     let mut books = SignalBooks::new(&s.expects);
     let mut child = None;
@@ -150,6 +177,13 @@ pub fn run_scenario(s: &Scenario, index: usize) -> Result<ScenarioResult> {
         Transport::Shm => {
             let setup =
                 closed_loop::build_plant(&s.inputs(), &opts).map_err(crate::run::loop_error)?;
+            if s.pacing == plant::runner::Pacing::Lockstep {
+                // The plant's step-count watchdog (lost commands, built into the runner above)
+                // stays at 100 steps as in process; only the wall-time wait for each command
+                // grows, so that a loaded host cannot turn a lockstep scenario into a fail-safe
+                // and change its digest.
+                opts.watchdog_ms = LOCKSTEP_SHM_WAIT_MS;
+            }
             let ctrl_bin = std::env::current_exe()
                 .ok()
                 .and_then(|p| p.parent().map(|d| d.join("hil-controller")))
@@ -341,7 +375,11 @@ pub fn junit(r: &Report) -> String {
 }
 
 /// Runs `scenarios` on `jobs` threads; results in input order.
-pub fn run_all(scenarios: &[Scenario], jobs: usize) -> Result<Vec<ScenarioResult>> {
+pub fn run_all(
+    scenarios: &[Scenario],
+    jobs: usize,
+    out: Option<(&Path, u64)>,
+) -> Result<Vec<ScenarioResult>> {
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<ScenarioResult>>>> =
         Mutex::new((0..scenarios.len()).map(|_| None).collect());
@@ -352,7 +390,7 @@ pub fn run_all(scenarios: &[Scenario], jobs: usize) -> Result<Vec<ScenarioResult
                 if i >= scenarios.len() {
                     break;
                 }
-                let r = run_scenario(&scenarios[i], i);
+                let r = run_scenario(&scenarios[i], i, out);
                 if let Ok(mut g) = results.lock() {
                     g[i] = Some(r);
                 }
@@ -456,6 +494,19 @@ pub fn main(args: Args) -> Result<ExitCode> {
     if !problems.is_empty() {
         return Err(bad(problems.join("\n")));
     }
-    let results = run_all(&scenarios, args.jobs)?;
+    if let Some(root) = &args.out {
+        // Two files with one stem would share a run directory.
+        let mut dirs: Vec<PathBuf> = scenarios.iter().map(|s| out_dir(root, s)).collect();
+        dirs.sort();
+        if let Some(w) = dirs.windows(2).find(|w| w[0] == w[1]) {
+            return Err(bad(format!(
+                "--out: two scenario files would both write {}; rename one",
+                w[0].display()
+            )));
+        }
+        std::fs::create_dir_all(root).map_err(|e| bad(format!("--out {}: {e}", root.display())))?;
+    }
+    let out = args.out.as_deref().map(|r| (r, args.trace_decimation));
+    let results = run_all(&scenarios, args.jobs, out)?;
     emit(&Report::of(results), &args)
 }

@@ -103,9 +103,9 @@ seed = 11
 [[fault]]
 at_s = 345.0
 until_s = 352.0
-target = "output_speed_rad_s"
+target = "vehicle_speed_mps"
 kind = "noise"
-value = 1.5
+value = 0.5
 [[fault]]
 at_s = 350.0
 until_s = 351.0
@@ -132,7 +132,15 @@ value = 0
 fn digest_of(dir: &Path, transport: &str, name: &str) -> (String, Value) {
     let p = dir.join(name);
     std::fs::write(&p, FAULTED.replace("TRANSPORT", transport)).unwrap();
-    let out = run(&[p.to_str().unwrap(), "--json"]);
+    let runs = dir.join("runs");
+    let out = run(&[
+        p.to_str().unwrap(),
+        "--json",
+        "--out",
+        runs.to_str().unwrap(),
+        "--trace-decimation",
+        "1",
+    ]);
     assert_eq!(out.status.code(), Some(0));
     let r = json(&out);
     let s = &r["scenarios"][0]["summary"];
@@ -154,6 +162,20 @@ fn a_faulted_scenario_repeats_its_digest_twice_and_over_both_transports() {
     assert_eq!(fa.as_array().unwrap().len(), 4);
     assert_eq!(fa[0]["start_step"].as_u64(), Some(5_000));
     assert_eq!(fa[0]["end_step"].as_u64(), Some(12_000));
+    // The trace's last column is the active-fault mask: bit 0 (noise) from step 5000 on, bit 1
+    // (delay) as well from 10 000, bit 2 (MOP) from 7000.
+    let trace = std::fs::read_to_string(dir.join("runs/c/trace.csv")).unwrap();
+    let mut lines = trace.lines();
+    assert!(lines.next().unwrap().ends_with(",fault"));
+    let masks: Vec<u32> = lines
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(masks.len(), 16_000);
+    assert_eq!(masks[4_999], 0);
+    assert_eq!(masks[5_000], 1);
+    assert_eq!(masks[7_000], 1 | 4);
+    assert_eq!(masks[10_000], 1 | 2 | 4);
+    assert_eq!(masks[13_000], 4 | 8);
     // Without the faults the run is another one.
     let p = dir.join("nofault.toml");
     let text: String = FAULTED
