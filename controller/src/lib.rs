@@ -180,6 +180,11 @@ impl Controller {
     }
 
     /// The HPCU (for inspection in tests and tools).
+    pub fn tcu(&self) -> &tcu::Tcu {
+        &self.tcu
+    }
+
+    /// The hybrid control unit.
     pub fn hpcu(&self) -> &hpcu::Hpcu {
         &self.hpcu
     }
@@ -357,6 +362,56 @@ mod tests {
     }
 
     #[test]
+    fn optimal_adaptive_raises_the_line_on_slip_seen_by_the_speed_sensors_and_learns_the_gear() {
+        let mut c = ctrl(Strategy::OptimalAdaptive);
+        let mut o = ctrl(Strategy::Optimal);
+        let mut cmd = ControlCommand::default();
+        for k in 0..3000 {
+            let mut s = state(k, 2, 25.0, 0.25, 0.0);
+            s.gear = cmd.gear_cmd.max(1);
+            cmd = c.update(&s);
+            // Without slip it is the optimal map, bit for bit.
+            assert_eq!(
+                cmd.line_pressure_target_pa,
+                o.update(&s).line_pressure_target_pa
+            );
+        }
+        assert_eq!(cmd.gear_cmd, 2);
+        assert!(cmd.lcsv_current_a > 0.0, "not at Pmax before slip");
+        assert_eq!(c.tcu().learned().unwrap().1, 0);
+        // The input shaft runs 30 rad/s ahead of r_2 w_out: slip.
+        for k in 3000..3050 {
+            let mut s = state(k, 2, 25.0, 0.25, 0.0);
+            s.input_speed_rad_s += 30.0;
+            cmd = c.update(&s);
+        }
+        assert_eq!(cmd.lcsv_current_a, 0.0, "Pmax at once");
+        let (factors, episodes) = c.tcu().learned().unwrap();
+        assert_eq!(episodes, 1);
+        assert!(factors[1][0] > 1.0 && factors[1][0] <= 1.5, "{factors:?}");
+        assert!(factors
+            .iter()
+            .enumerate()
+            .all(|(g, f)| g == 1 || *f == [1.0, 1.0]));
+        // A dropout (validity flag) is not judged as slip.
+        let mut d = ctrl(Strategy::OptimalAdaptive);
+        for k in 0..3050 {
+            let mut s = state(k, 2, 25.0, 0.25, 0.0);
+            if k >= 3000 {
+                s.input_speed_rad_s += 30.0;
+                s.fault_flags |= 1 << 4;
+            }
+            d.update(&s);
+        }
+        assert_eq!(d.tcu().learned().unwrap().1, 0);
+        // Without [tcu.adaptive] the strategy is refused.
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.tcu.adaptive = None;
+        let e = Controller::try_new(cal, Strategy::OptimalAdaptive).unwrap_err();
+        assert!(e.to_string().contains("[tcu.adaptive]"), "{e}");
+    }
+
+    #[test]
     fn optimal_line_pressure_is_below_existing_in_second_gear() {
         let lp = LinePressureCalibration::builtin();
         let mut targets = [0.0; 2];
@@ -377,7 +432,7 @@ mod tests {
             let t = cmd.input_torque_est_nm;
             let expect = match strat {
                 Strategy::Existing => lp.existing_pa(t),
-                Strategy::Optimal => lp.optimal_pa(2, false, t),
+                Strategy::Optimal | Strategy::OptimalAdaptive => lp.optimal_pa(2, false, t),
             };
             assert!((cmd.line_pressure_target_pa - expect.max(lp.p_init_pa())).abs() < 1.0);
             assert!(cmd.lcsv_current_a > 0.0 && cmd.lcsv_current_a <= 0.85);

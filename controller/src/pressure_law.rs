@@ -49,7 +49,9 @@ impl LinePressureLaw {
     pub fn pressure_pa(&self, gear: i32, hev: bool, t_lookup_nm: f64) -> f64 {
         match self.strategy {
             Strategy::Existing => self.lp.existing_pa(t_lookup_nm),
-            Strategy::Optimal => self.lp.optimal_pa(gear, hev, t_lookup_nm),
+            Strategy::Optimal | Strategy::OptimalAdaptive => {
+                self.lp.optimal_pa(gear, hev, t_lookup_nm)
+            }
         }
     }
 

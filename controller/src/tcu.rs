@@ -31,6 +31,14 @@
 //! engine's inertia through the mode clutch); the off-going element(s) stay applied while the
 //! plant reports the fill phase and are released from the torque phase on.
 //!
+//! Slip-adaptive line pressure (`optimal-adaptive`): outside shifts, with gear j engaged and the
+//! output turning faster than `min_output_speed_rad_s`, the slip speed is
+//! w_slip = |w_in - r_j w_out| (w_in, w_out the input and output speed sensors, r_j the gear
+//! ratio); slip lasting `detect_s` is an episode: the line goes to Pmax for `raise_hold_s` and
+//! the factor c_j,mode the map is entered with grows by `correction_step`, bounded by
+//! `correction_max` (optimal: P = P_j,mode(c_j,mode T_lookup)). The factors start from
+//! `learned` and can be read back ([`Tcu::learned`]) to be calibrated for the next run.
+//!
 //! EOP: on when the MOP's flow Q_MOP falls below `on_flow_ratio` x the demand Q_req, off above
 //! `off_flow_ratio` x Q_req (hysteresis); while on it runs at w = 2 pi k (Q_req - Q_MOP) / D
 //! (k = `flow_margin`, D displacement), clamped to its speed range.
@@ -64,6 +72,65 @@ pub struct TcuOutput {
     pub pmax_hold: bool,
 }
 
+/// Most forward gears the adaptive correction holds.
+pub const ADAPTIVE_GEARS: usize = 10;
+
+/// Slip detection and the learned correction of `optimal-adaptive`.
+#[derive(Debug, Clone)]
+struct Adaptive {
+    slip_speed_rad_s: f64,
+    detect_steps: u64,
+    min_output_speed_rad_s: f64,
+    raise_steps: u64,
+    step: f64,
+    max: f64,
+    ratios: [f64; ADAPTIVE_GEARS],
+    factor: [[f64; 2]; ADAPTIVE_GEARS],
+    slip_steps: u64,
+    raise_until: Option<u64>,
+    episodes: u64,
+}
+
+impl Adaptive {
+    /// Judges step `k`; true while the line must be held at Pmax.
+    #[inline]
+    fn judge(&mut self, k: u64, s: &PlantState, gear: i32, hev: bool, shifting: bool) -> bool {
+        let g = gear as usize;
+        let valid = s.fault_flags & SENSOR_INVALID == 0;
+        if !shifting && valid && (1..=ADAPTIVE_GEARS).contains(&g) && s.gear == gear {
+            let w_out = s.output_speed_rad_s;
+            let slip = (s.input_speed_rad_s - self.ratios[g - 1] * w_out).abs();
+            if w_out.abs() > self.min_output_speed_rad_s && slip > self.slip_speed_rad_s {
+                self.slip_steps += 1;
+                if self.slip_steps == self.detect_steps {
+                    self.episodes += 1;
+                    self.raise_until = Some(k + self.raise_steps);
+                    let f = &mut self.factor[g - 1][usize::from(hev)];
+                    *f = (*f + self.step).min(self.max);
+                }
+            } else {
+                self.slip_steps = 0;
+            }
+        } else {
+            self.slip_steps = 0;
+        }
+        self.raise_until.is_some_and(|u| k < u)
+    }
+
+    #[inline]
+    fn factor(&self, gear: i32, hev: bool) -> f64 {
+        let g = gear as usize;
+        if (1..=ADAPTIVE_GEARS).contains(&g) {
+            self.factor[g - 1][usize::from(hev)]
+        } else {
+            1.0
+        }
+    }
+}
+
+/// Bit of `PlantState::fault_flags` a sensor interface sets while a sensor is invalid.
+const SENSOR_INVALID: u32 = 1 << 4;
+
 /// The transmission control unit.
 #[derive(Debug, Clone)]
 pub struct Tcu {
@@ -84,6 +151,7 @@ pub struct Tcu {
     eop_on_ratio: f64,
     eop_off_ratio: f64,
     eop_margin: f64,
+    adaptive: Option<Adaptive>,
     // State.
     gear_cmd: i32,
     shift_start: Option<u64>,
@@ -103,7 +171,44 @@ impl Tcu {
         let vfs = InverseVfs::new(&c.tcu.lcsv, f)?;
         let eop = &c.tcu.eop;
         let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
+        let adaptive = if strategy == Strategy::OptimalAdaptive {
+            let Some(a) = &c.tcu.adaptive else {
+                return Err(CalibrationError::Inconsistent {
+                    file: f.into(),
+                    message: "strategy optimal-adaptive needs a [tcu.adaptive] table".into(),
+                });
+            };
+            let n = c.vehicle.gear_ratios.len();
+            if n > ADAPTIVE_GEARS {
+                return Err(CalibrationError::Inconsistent {
+                    file: f.into(),
+                    message: format!(
+                        "strategy optimal-adaptive holds at most {ADAPTIVE_GEARS} forward gears; the calibration has {n}"
+                    ),
+                });
+            }
+            let mut ratios = [0.0; ADAPTIVE_GEARS];
+            ratios[..n].copy_from_slice(&c.vehicle.gear_ratios);
+            let mut factor = [[1.0; 2]; ADAPTIVE_GEARS];
+            factor[..a.learned.len()].copy_from_slice(&a.learned);
+            Some(Adaptive {
+                slip_speed_rad_s: a.slip_speed_rad_s,
+                detect_steps: steps(a.detect_s).max(1),
+                min_output_speed_rad_s: a.min_output_speed_rad_s,
+                raise_steps: steps(a.raise_hold_s),
+                step: a.correction_step,
+                max: a.correction_max,
+                ratios,
+                factor,
+                slip_steps: 0,
+                raise_until: None,
+                episodes: 0,
+            })
+        } else {
+            None
+        };
         Ok(Self {
+            adaptive,
             law: LinePressureLaw::new(cal, strategy),
             schedule,
             vfs,
@@ -161,6 +266,15 @@ impl Tcu {
         self.strategy
     }
 
+    /// `optimal-adaptive`: the factors learned so far, one [EV, HEV] row per forward gear
+    /// (the `learned` of `[tcu.adaptive]` for the next run), and the slip episodes detected.
+    pub fn learned(&self) -> Option<(Vec<[f64; 2]>, u64)> {
+        self.adaptive.as_ref().map(|a| {
+            let n = (self.gears.max(0) as usize).min(ADAPTIVE_GEARS);
+            (a.factor[..n].to_vec(), a.episodes)
+        })
+    }
+
     /// One update, after the HPCU's. Never allocates.
     pub fn update(&mut self, s: &PlantState, h: &HpcuOutput) -> TcuOutput {
         let step = s.header.step;
@@ -212,7 +326,15 @@ impl Tcu {
             (h.motor_torque_nm, h.motor_torque_nm.abs())
         };
         let _ = t_in;
-        let t_lookup = self.law.torque_for_map(t_map, dt);
+        let mut t_lookup = self.law.torque_for_map(t_map, dt);
+        let raise = match &mut self.adaptive {
+            Some(a) => {
+                let r = a.judge(step, s, self.gear_cmd, h.clutch_engaged, shifting);
+                t_lookup *= a.factor(self.gear_cmd, h.clutch_engaged);
+                r
+            }
+            None => false,
+        };
 
         // Element pressures: the gear's elements fully applied (the plant caps them at line
         // pressure); during a shift the on-coming ones ramp from the pressure that holds the
@@ -250,7 +372,7 @@ impl Tcu {
 
         let pmax_hold = since_shift < self.pmax_hold_steps;
         let standstill = v < self.standstill_mps && accel <= 0.0;
-        let target = if pmax_hold {
+        let target = if pmax_hold || raise {
             self.p_max_pa
         } else if standstill {
             self.p_init_pa
@@ -259,7 +381,7 @@ impl Tcu {
                 .law
                 .pressure_pa(self.gear_cmd, h.clutch_engaged, t_lookup);
             // Optimal: until the off-going gear is released, hold what it needs too.
-            if self.strategy == Strategy::Optimal
+            if self.strategy != Strategy::Existing
                 && shifting
                 && (1..=self.gears).contains(&s.gear)
                 && s.gear != self.gear_cmd
@@ -269,7 +391,7 @@ impl Tcu {
             p
         };
         let target = self.law.clamp_pa(target);
-        let lcsv_current_a = if pmax_hold {
+        let lcsv_current_a = if pmax_hold || raise {
             0.0
         } else {
             self.vfs.current_a(target)

@@ -149,6 +149,11 @@ pub enum Strategy {
     Existing = 0,
     /// The per-gear, per-mode optimal map from the lever analysis.
     Optimal = 1,
+    /// The optimal map with slip detected from the speed sensors: line pressure raised at once
+    /// and a bounded correction learned per gear and mode.
+    #[cfg_attr(feature = "serde", serde(rename = "optimal-adaptive"))]
+    #[cfg_attr(feature = "clap", value(name = "optimal-adaptive"))]
+    OptimalAdaptive = 2,
 }
 
 impl Strategy {
@@ -162,6 +167,7 @@ impl Strategy {
         match v {
             0 => Some(Self::Existing),
             1 => Some(Self::Optimal),
+            2 => Some(Self::OptimalAdaptive),
             _ => None,
         }
     }
@@ -171,6 +177,7 @@ impl Strategy {
         match self {
             Self::Existing => "existing",
             Self::Optimal => "optimal",
+            Self::OptimalAdaptive => "optimal-adaptive",
         }
     }
 
@@ -179,6 +186,7 @@ impl Strategy {
         match s {
             "existing" => Some(Self::Existing),
             "optimal" => Some(Self::Optimal),
+            "optimal-adaptive" => Some(Self::OptimalAdaptive),
             _ => None,
         }
     }

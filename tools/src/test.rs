@@ -83,6 +83,19 @@ pub struct ScenarioResult {
     pub run_problem: Option<String>,
     /// The run summary (trace digest included).
     pub summary: RunSummary,
+    /// `optimal-adaptive` in process: the factors learned ([EV, HEV] per forward gear, the
+    /// `learned` of `[tcu.adaptive]`) and the slip episodes its sensors detected.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned: Option<Learned>,
+}
+
+/// What the slip-adaptive TCU learned in a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Learned {
+    /// Factor per forward gear, [EV, HEV].
+    pub factors: Vec<[f64; 2]>,
+    /// Slip episodes detected from the speed sensors.
+    pub episodes: u64,
 }
 
 /// A suite's report (`--json`).
@@ -229,7 +242,30 @@ pub fn run_scenario(
             k += 1;
         }
     }
+    let learned = match lp.link() {
+        Link::InProcess(p) => p
+            .controller()
+            .tcu()
+            .learned()
+            .map(|(factors, episodes)| Learned { factors, episodes }),
+        Link::Shm(_) => None,
+    };
     let outcome = lp.finish().map_err(crate::run::loop_error)?;
+    if let (Some(l), Some((root, _))) = (&learned, out) {
+        let rows: Vec<String> = l
+            .factors
+            .iter()
+            .map(|r| format!("[{:?}, {:?}]", r[0], r[1]))
+            .collect();
+        let text = format!(
+            "# Learned by optimal-adaptive in {} ({} slip episodes detected): put this line in\n# [tcu.adaptive] of controller.toml to start the next run from it.\nlearned = [{}]\n",
+            s.file,
+            l.episodes,
+            rows.join(", ")
+        );
+        let p = out_dir(root, s).join("learned.toml");
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
     if let Some(mut c) = child {
         // The controller leaves when the plant's services go; bounded, then reaped.
         for _ in 0..200 {
@@ -271,6 +307,7 @@ pub fn run_scenario(
         expectations,
         run_problem,
         summary,
+        learned,
     })
 }
 

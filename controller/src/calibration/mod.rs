@@ -54,7 +54,7 @@ pub use mode_change::ModeChangeCal;
 pub use ool::OolCalibration;
 pub use pedal::PedalCal;
 pub use shift_schedule::ShiftScheduleCal;
-pub use tcu::TcuCal;
+pub use tcu::{AdaptiveCal, TcuCal};
 pub use vehicle::VehicleCal;
 
 #[cfg(test)]

@@ -25,6 +25,92 @@ pub struct TcuCal {
     pub lcsv: LcsvCal,
     /// Electric oil pump.
     pub eop: EopCal,
+    /// Slip-adaptive line pressure (`optimal-adaptive`); absent: that strategy is refused.
+    #[serde(default)]
+    pub adaptive: Option<AdaptiveCal>,
+}
+
+/// `[tcu.adaptive]`: slip detection from the input and output speed sensors, and the bounded
+/// correction learned per gear and mode.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveCal {
+    /// |w_in - r_j w_out| above this is slip, rad/s.
+    pub slip_speed_rad_s: f64,
+    /// Slip must last this long to count as an episode, s.
+    pub detect_s: f64,
+    /// Below this output speed nothing is judged, rad/s.
+    pub min_output_speed_rad_s: f64,
+    /// Pmax is held this long from a detected episode, s.
+    pub raise_hold_s: f64,
+    /// Each episode multiplies the torque the gear and mode's map is entered with by
+    /// (1 + this).
+    pub correction_step: f64,
+    /// Upper bound of the learned factor.
+    pub correction_max: f64,
+    /// Learned factors to start from, one row per forward gear, [EV, HEV] (empty: all 1).
+    #[serde(default)]
+    pub learned: Vec<[f64; 2]>,
+}
+
+impl AdaptiveCal {
+    /// Checks every value; `f` names the file.
+    pub fn validate(&self, f: &str, gears: usize) -> Result<(), CalibrationError> {
+        check_positive(
+            f,
+            "tcu.adaptive.slip_speed_rad_s",
+            self.slip_speed_rad_s,
+            1000.0,
+            "rad/s",
+        )?;
+        check_positive(f, "tcu.adaptive.detect_s", self.detect_s, 1.0, "s")?;
+        check_range(
+            f,
+            "tcu.adaptive.min_output_speed_rad_s",
+            self.min_output_speed_rad_s,
+            0.0,
+            1000.0,
+            "rad/s",
+        )?;
+        check_positive(f, "tcu.adaptive.raise_hold_s", self.raise_hold_s, 10.0, "s")?;
+        check_positive(
+            f,
+            "tcu.adaptive.correction_step",
+            self.correction_step,
+            1.0,
+            "",
+        )?;
+        check_range(
+            f,
+            "tcu.adaptive.correction_max",
+            self.correction_max,
+            1.0,
+            3.0,
+            "",
+        )?;
+        if !self.learned.is_empty() && self.learned.len() != gears {
+            return Err(CalibrationError::Inconsistent {
+                file: f.into(),
+                message: format!(
+                    "tcu.adaptive.learned has {} rows; allowed: none or one per forward gear ({gears})",
+                    self.learned.len()
+                ),
+            });
+        }
+        for (i, row) in self.learned.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                check_range(
+                    f,
+                    &format!("tcu.adaptive.learned[{i}][{j}]"),
+                    *v,
+                    1.0,
+                    self.correction_max,
+                    "",
+                )?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl TcuCal {
@@ -57,6 +143,9 @@ impl TcuCal {
         self.shift_schedule.validate(f, gears)?;
         self.lcsv.validate(f)?;
         self.eop.validate(f)?;
+        if let Some(a) = &self.adaptive {
+            a.validate(f, gears)?;
+        }
         Ok(())
     }
 }
