@@ -1,7 +1,8 @@
 //! `ClosedLoop::step` is the 1 ms hot path of every run: it must not allocate. A counting global
 //! allocator sees every allocation made while the in-process loop steps through the launch,
 //! the first shifts and the EV to HEV change of FTP-72, under both strategies and both pacings'
-//! bookkeeping (lockstep untimed, lockstep timed, as the shm server times every step).
+//! bookkeeping (lockstep untimed, lockstep timed, as the shm server times every step), and with
+//! injected faults of every family switching on and off.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -26,12 +27,8 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
-/// The counter is global: the tests of this file take turns.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 #[test]
-fn the_loop_step_does_not_allocate_through_launch_shifts_and_mode_change() {
-    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+fn the_loop_step_does_not_allocate_through_launch_shifts_mode_change_and_faults() {
     for strategy in [Strategy::Existing, Strategy::Optimal] {
         for measure_latency in [false, true] {
             let mut spec = InProcessSpec::new("ftp72", strategy, "noalloc");
@@ -64,6 +61,7 @@ fn the_loop_step_does_not_allocate_through_launch_shifts_and_mode_change() {
             assert!(out.summary.mode_changes > 0, "the slice changes mode");
         }
     }
+    the_loop_step_does_not_allocate_while_faults_come_and_go();
 }
 
 /// One fault of every family, each switching on and off inside the slice.
@@ -152,9 +150,9 @@ fn every_fault() -> FaultSet {
     FaultSet::new(&named, 7).expect("faults")
 }
 
-#[test]
+/// Part of the one test of this file: the counter is global, and a second test's harness
+/// bookkeeping would run beside it.
 fn the_loop_step_does_not_allocate_while_faults_come_and_go() {
-    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for strategy in [Strategy::Existing, Strategy::Optimal] {
         let mut spec = InProcessSpec::new("ftp72", strategy, "noalloc-faults");
         spec.inputs.t0_s = Some(340.0);
