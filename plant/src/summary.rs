@@ -437,6 +437,9 @@ pub struct RunSummary {
     /// CPU use of the plant (and, over shm, the controller) process.
     #[serde(default)]
     pub cpu: CpuUse,
+    /// Injected faults (scenarios): target, kind, value, and the steps each began and cleared.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultRecord>,
 }
 
 impl RunSummary {

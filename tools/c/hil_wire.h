@@ -82,6 +82,9 @@ typedef enum hil_Strategy {
     HIL_STRATEGY_EXISTING = 0,
     // The per-gear, per-mode optimal map from the lever analysis.
     HIL_STRATEGY_OPTIMAL = 1,
+    // The optimal map with slip detected from the speed sensors: line pressure raised at once
+    // and a bounded correction learned per gear and mode.
+    HIL_STRATEGY_OPTIMAL_ADAPTIVE = 2,
 } hil_Strategy;
 
 // Header carried at the front of every payload.

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 use hil_tools::{
     bench, bench_test, bindings, compare, doctor, exit, fmu, golden, map, ool, run, soak, study,
+    test,
 };
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
@@ -46,6 +47,8 @@ enum Command {
     Fmu(fmu::Args),
     /// Generate the wire contract for Python (ctypes) and C from the Rust definitions.
     Bindings(bindings::Args),
+    /// Run scenario files (faults injected in the plant, expectations checked) to verdicts.
+    Test(test::Args),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         Command::Soak(a) => soak::main(a),
         Command::Fmu(a) => fmu::main(a),
         Command::Bindings(a) => bindings::main(a),
+        Command::Test(a) => test::main(a),
     };
     match result {
         Ok(code) => code,

@@ -346,6 +346,7 @@ impl ClosedLoop {
                         t0_s,
                         channel_rows: opts.trace_channel_rows,
                         writer_delay_us: opts.trace_writer_delay_us,
+                        fault_column: runner.has_faults(),
                     },
                 )
                 // Before the first step: the user can fix it before the run.
@@ -624,7 +625,8 @@ impl ClosedLoop {
         if self.timed {
             self.hists.plant_step.record(t_stepped - t_exec);
         }
-        self.writer.offer(k, &row);
+        self.writer
+            .offer_with_faults(k, &row, self.runner.step_fault_mask());
         if let Some(p) = &self.progress {
             p.store(k + 1, Ordering::Relaxed);
         }
@@ -655,7 +657,13 @@ impl ClosedLoop {
         let since = match self.failsafe_since_ns {
             Some(s) => s,
             None => {
-                let ms = now.saturating_sub(self.last_good_ns) as f64 / 1e6;
+                // An untimed run (in process, lockstep) reads no clock per step: its silence is
+                // counted in steps of the simulated 1 ms.
+                let ms = if self.timed {
+                    now.saturating_sub(self.last_good_ns) as f64 / 1e6
+                } else {
+                    self.runner.steps_without_good_command() as f64 * STEP_NS as f64 / 1e6
+                };
                 self.runner.set_failsafe_detect_ms(ms);
                 say!(
                     "{}: no good command for {ms:.1} ms (watchdog {} ms): fail-safe from step {k} (t = {:.3} s): LCSV current 0 (Pmax), motor torque 0",

@@ -213,6 +213,7 @@ impl FmuPlant {
             t0_s: Some(p.t0_s),
             t1_s: None,
             duration_s: (p.duration_s > 0.0).then_some(p.duration_s),
+            ..RunnerInputs::default()
         };
         // The FMU always has a command (its inputs), so no step is ever missing one and the
         // watchdog never counts.

@@ -86,6 +86,9 @@ class Strategy(enum.IntEnum):
     EXISTING = 0
     # The per-gear, per-mode optimal map from the lever analysis.
     OPTIMAL = 1
+    # The optimal map with slip detected from the speed sensors: line pressure raised at once
+    # and a bounded correction learned per gear and mode.
+    OPTIMAL_ADAPTIVE = 2
 
 
 class Header(ctypes.Structure):
