@@ -5,13 +5,14 @@
 //! with T_map the torque the elements must hold, N m; k the clamping reserve
 //! (`torque_reserve_factor`, [A]); tau the sum of the regulator's and the elements' first-order
 //! lags, s (`pressure_lag_s`). The strategy then gives the target:
-//!   existing: P = P_ex(T_lookup), the same in every gear and mode;
+//!   existing: P = P_ex(T_lookup), the same in every gear and mode, the member of the family
+//!     `controller.toml [tcu.existing_law]` names (calibration/existing_law.rs);
 //!   optimal:  P = P_j,mode(T_lookup), the lever-analysis map of gear j and mode;
 //! clamped to [Pinit, Pmax]. The Pmax hold of a shift and Pinit at standstill are the TCU's.
 
 use shm_schema::Strategy;
 
-use crate::calibration::Calibration;
+use crate::calibration::{Calibration, ExistingLawCal};
 use crate::line_pressure::LinePressureCalibration;
 
 /// The strategy's line-pressure law with the torque lead and reserve.
@@ -19,6 +20,7 @@ use crate::line_pressure::LinePressureCalibration;
 pub struct LinePressureLaw {
     lp: LinePressureCalibration,
     strategy: Strategy,
+    existing: ExistingLawCal,
     reserve: f64,
     lead_s: f64,
     last_t_map: f64,
@@ -30,6 +32,7 @@ impl LinePressureLaw {
         Self {
             lp: cal.line_pressure.clone(),
             strategy,
+            existing: cal.controller.tcu.existing_law,
             reserve: cal.controller.tcu.torque_reserve_factor,
             lead_s: cal.controller.tcu.lcsv.pressure_lag_s,
             last_t_map: 0.0,
@@ -48,7 +51,7 @@ impl LinePressureLaw {
     #[inline]
     pub fn pressure_pa(&self, gear: i32, hev: bool, t_lookup_nm: f64) -> f64 {
         match self.strategy {
-            Strategy::Existing => self.lp.existing_pa(t_lookup_nm),
+            Strategy::Existing => self.existing.pressure_pa(&self.lp, t_lookup_nm),
             Strategy::Optimal => self.lp.optimal_pa(gear, hev, t_lookup_nm),
         }
     }
@@ -62,6 +65,11 @@ impl LinePressureLaw {
     /// The strategy.
     pub fn strategy(&self) -> Strategy {
         self.strategy
+    }
+
+    /// The existing law's member.
+    pub fn existing_law(&self) -> ExistingLawCal {
+        self.existing
     }
 
     /// The line-pressure calibration.

@@ -29,6 +29,7 @@ mod controller;
 mod derived;
 mod ems;
 mod eop;
+mod existing_law;
 mod hpcu;
 mod lcsv;
 mod lookup;
@@ -47,6 +48,7 @@ pub use derived::{
 };
 pub use ems::EmsCal;
 pub use eop::EopCal;
+pub use existing_law::{ExistingLawCal, FACTOR_RANGE, OFFSET_RANGE_BAR, SLOPE_RANGE_BAR_PER_NM};
 pub use hpcu::HpcuCal;
 pub use lcsv::LcsvCal;
 pub use lookup::Lookup1;

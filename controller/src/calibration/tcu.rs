@@ -5,7 +5,7 @@
 use hil_common::validate::{check_positive, check_range};
 use serde::Deserialize;
 
-use super::{CalibrationError, EopCal, LcsvCal, ShiftScheduleCal};
+use super::{CalibrationError, EopCal, ExistingLawCal, LcsvCal, ShiftScheduleCal};
 
 /// `[tcu]`: transmission control.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -25,6 +25,9 @@ pub struct TcuCal {
     pub lcsv: LcsvCal,
     /// Electric oil pump.
     pub eop: EopCal,
+    /// The existing law's family and parameter (absent: `pinit_slope` with the derived slope).
+    #[serde(default)]
+    pub existing_law: ExistingLawCal,
 }
 
 impl TcuCal {
@@ -57,6 +60,7 @@ impl TcuCal {
         self.shift_schedule.validate(f, gears)?;
         self.lcsv.validate(f)?;
         self.eop.validate(f)?;
+        self.existing_law.validate(f)?;
         Ok(())
     }
 }
