@@ -119,9 +119,15 @@ pub struct Comparison {
     pub improvement_raw_pct: f64,
     /// MOP energy saving, %.
     pub mop_saving_pct: f64,
-    /// How much lower the optimal run's mean line pressure is in 4th gear than in 2nd, both in
-    /// HEV (the paper's regions E and C of Figure 15: about 18 %), %.
+    /// Cycle means: how much lower the optimal run's mean line pressure is in 4th gear than in
+    /// 2nd, both in HEV, over the whole cycle (different torques in each), %.
     pub optimal_4th_below_2nd_hev_pct: Option<f64>,
+    /// Equal torque, as the paper reads it (regions E and C of Figure 15 against Figure 10:
+    /// about 18 %): the map's 4th below its 2nd in HEV at the same input torque, the mean over
+    /// region E's torque range ([`crate::equal_torque`]), %.
+    pub optimal_4th_below_2nd_hev_equal_torque_pct: Option<f64>,
+    /// Region E's input-torque range in the optimal run (4th, HEV, 345-360 s), N m.
+    pub region_e_torque_nm: Option<[f64; 2]>,
     /// The paper's figures for FTP-72.
     pub paper: BTreeMap<String, f64>,
 }
@@ -287,6 +293,8 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
     }
     let optimal = results.pop().context("two runs")?;
     let existing = results.pop().context("two runs")?;
+    let region_e = crate::equal_torque::region_e_torque_range(&traces[1])?;
+    let lp = load_calibration(args)?.line_pressure;
     let paper = BTreeMap::from([
         ("existing_fuel_g".to_string(), PAPER_EXISTING_FUEL_G),
         ("optimal_fuel_g".to_string(), PAPER_OPTIMAL_FUEL_G),
@@ -305,6 +313,9 @@ pub fn compare(args: &Args, out: &Path, run_id: &str) -> Result<Comparison> {
             (Some(&p2), Some(&p4)) => Some(pct_saving(p2, p4)),
             _ => None,
         },
+        optimal_4th_below_2nd_hev_equal_torque_pct: region_e
+            .map(|(lo, hi)| crate::equal_torque::mean_over_range_pct(&lp, lo, hi)),
+        region_e_torque_nm: region_e.map(|(lo, hi)| [lo, hi]),
         existing,
         optimal,
         paper,
@@ -387,6 +398,15 @@ fn write_figures(out: &Path, ex: &Trace, op: &Trace, t0_s: f64) -> Result<()> {
     Ok(())
 }
 
+/// The controller calibration the runs use.
+fn load_calibration(args: &Args) -> Result<controller::Calibration> {
+    match &args.calibration {
+        Some(d) => controller::Calibration::load(d),
+        None => controller::Calibration::builtin(),
+    }
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))
+}
+
 /// Figure 10 (the map the TCU runs) and Figures 12 and 13 (the bench in 3rd and 1st gear, EV),
 /// from the same configuration and calibration as the runs.
 fn write_map_and_bench_figures(args: &Args, out: &Path) -> Result<()> {
@@ -395,11 +415,7 @@ fn write_map_and_bench_figures(args: &Args, out: &Path) -> Result<()> {
         None => plant::config::PlantConfig::builtin(),
     }
     .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let cal = match &args.calibration {
-        Some(d) => controller::Calibration::load(d),
-        None => controller::Calibration::builtin(),
-    }
-    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let cal = load_calibration(args)?;
     crate::map::write_svg(&out.join("fig10_line_pressure_map.svg"), &cal.line_pressure)?;
     let bench = crate::bench_test::BenchConfig::builtin()?;
     for (gear, name) in [
@@ -467,7 +483,16 @@ pub fn table(c: &Comparison) -> String {
     if let Some(d) = c.optimal_4th_below_2nd_hev_pct {
         let _ = writeln!(
             s,
-            "| optimal: 4th below 2nd (HEV), % | | {d:.1} | | about 18 % |"
+            "| optimal: 4th below 2nd (HEV), cycle means, % | | {d:.1} | | |"
+        );
+    }
+    if let (Some(d), Some([lo, hi])) = (
+        c.optimal_4th_below_2nd_hev_equal_torque_pct,
+        c.region_e_torque_nm,
+    ) {
+        let _ = writeln!(
+            s,
+            "| optimal: 4th below 2nd (HEV), map at equal torque over region E's {lo:.0}-{hi:.0} N m, % | | {d:.1} | | about 18 % |"
         );
     }
     let _ = writeln!(

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bench_test;
 pub mod compare;
 pub mod doctor;
+pub mod equal_torque;
 pub mod golden;
 pub mod map;
 pub mod ool;
