@@ -12,6 +12,7 @@ pub mod equal_torque;
 pub mod golden;
 pub mod map;
 pub mod ool;
+pub mod reproduce;
 pub mod run;
 pub mod soak;
 pub mod study;

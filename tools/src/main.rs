@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use hil_tools::{bench, bench_test, compare, doctor, exit, golden, map, ool, run, soak, study};
+use hil_tools::{
+    bench, bench_test, compare, doctor, exit, golden, map, ool, reproduce, run, soak, study,
+};
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
 #[derive(Parser)]
@@ -30,6 +32,8 @@ enum Command {
     BenchTest(bench_test::Args),
     /// Parameter study: how the fuel saving moves with one assumption.
     Study(study::Args),
+    /// Search each existing-law family for the members that reproduce the paper's figures.
+    Reproduce(reproduce::Args),
     /// Latency benchmarks beside the host's own limits.
     Bench(bench::Args),
     /// Grade this host for real-time use.
@@ -50,6 +54,7 @@ fn main() -> ExitCode {
         Command::Map(a) => map::main(a),
         Command::BenchTest(a) => bench_test::main(a),
         Command::Study(a) => study::main(a),
+        Command::Reproduce(a) => reproduce::main(a),
         Command::Bench(a) => bench::main(a),
         Command::Doctor(a) => doctor::main(a),
         Command::Golden(a) => golden::main(a),

@@ -133,7 +133,24 @@ pub fn run_with(
     cycle: &Cycle,
     strategy: Strategy,
 ) -> Result<RunSummary> {
-    let opts = LoopOptions::new("study", cycle.name());
+    run_with_options(
+        cfg,
+        cal,
+        cycle,
+        strategy,
+        LoopOptions::new("study", cycle.name()),
+    )
+}
+
+/// Runs one strategy in process with the given configuration, calibration and loop options
+/// (a run directory and trace when `opts.out` is set).
+pub fn run_with_options(
+    cfg: &PlantConfig,
+    cal: &Calibration,
+    cycle: &Cycle,
+    strategy: Strategy,
+    opts: LoopOptions,
+) -> Result<RunSummary> {
     let rc = RunnerConfig::builtin().context("runner configuration")?;
     let setup = RunnerSetup::from_parts(
         cfg,
