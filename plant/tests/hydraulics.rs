@@ -231,12 +231,14 @@ fn mop_torque_and_power_scale_with_line_pressure() {
     assert!((hi.mop_power_w / lo.mop_power_w - 4.0).abs() < 1e-9);
     // Same flow at both pressures: fixed displacement, excess spilled.
     assert_eq!(lo.mop_flow_m3_s, hi.mop_flow_m3_s);
-    // T = P D / (2 pi eta_mech), P_shaft = T w = P Q / (eta_vol eta_mech) (eq. 2).
+    // T = P D / (2 pi eta_mech eta_seal), P_shaft = T w = P Q / (eta_vol eta_mech eta_seal)
+    // (eq. 2 with the seal rings' drag).
     let d_m3 = p.mop.displacement_cc_per_rev * 1e-6;
-    let t = 16.0 * BAR * d_m3 / (std::f64::consts::TAU * p.mop.mechanical_efficiency);
+    let hm = p.mop.mechanical_efficiency * p.mop.seal_ring_efficiency;
+    let t = 16.0 * BAR * d_m3 / (std::f64::consts::TAU * hm);
     assert!((hi.mop_torque_nm - t).abs() < 1e-9);
     assert!((hi.mop_power_w - hi.mop_torque_nm * w).abs() < 1e-9);
-    let eta = p.mop.volumetric_efficiency * p.mop.mechanical_efficiency;
+    let eta = p.mop.volumetric_efficiency * hm;
     assert!((hi.mop_power_w - 16.0 * BAR * hi.mop_flow_m3_s / eta).abs() < 1e-6);
     let q = p.mop.volumetric_efficiency * d_m3 * 2000.0 / 60.0;
     assert!((hi.mop_flow_m3_s - q).abs() < 1e-12);

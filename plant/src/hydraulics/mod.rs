@@ -7,7 +7,8 @@
 //! w_in   --pumps.rs (MOP)--> Q_mop \
 //! w_eop  --pumps.rs (EOP)--> Q_eop  +--> Q_sup --flow.rs--> P_flow: Qreq(P_flow, nu(T_atf)) = Q_sup
 //! tau dP/dt = min(P_h, P_flow) - P                            line pressure P, Pa
-//! T_mop = P D_mop / (2 pi eta_mech)    P_mop = T_mop w_in = P Q_mop / eta_mop      (eq. 2)
+//! T_mop = P D_mop / (2 pi eta_mech eta_seal)    P_mop = T_mop w_in = P Q_mop / eta_mop (eq. 2)
+//!   (or, `pump_power_model = "required_flow"`: P_mop = P min(Qreq, Q_mop) / eta_mop)
 //! P_eop,el = P Q_eop / (eta_eop eta_motor eta_dcdc)
 //! ```
 //!
@@ -35,7 +36,7 @@ pub mod solenoid;
 pub use flow::{FlowDemand, Viscosity};
 pub use params::{
     AtfParams, EopParams, FlowDemandParams, HydraulicsError, HydraulicsParams, LcsvParams,
-    MopParams, RegulatorParams, RegulatorResponseParams,
+    MopParams, PumpPowerModel, RegulatorParams, RegulatorResponseParams,
 };
 pub use pumps::{Eop, Mop};
 pub use regulator::Regulator;
@@ -226,7 +227,8 @@ impl Hydraulics {
 
     fn evaluate(&self, inp: &HydraulicsInput, p_cmd: f64, flow_limited: bool) -> HydraulicsOutput {
         let p = self.line_pressure_pa;
-        let mop = self.mop.point(inp.input_speed_rad_s, p);
+        let demand_flow_m3_s = self.demand.flow_m3_s(p);
+        let mop = self.mop.point(inp.input_speed_rad_s, p, demand_flow_m3_s);
         let eop = self.eop.point(inp.eop_speed_cmd_rad_s, p);
         HydraulicsOutput {
             line_pressure_pa: p,
@@ -234,7 +236,7 @@ impl Hydraulics {
             mop_torque_nm: mop.torque_nm,
             mop_flow_m3_s: mop.flow_m3_s,
             eop_flow_m3_s: eop.pump.flow_m3_s,
-            demand_flow_m3_s: self.demand.flow_m3_s(p),
+            demand_flow_m3_s,
             mop_power_w: mop.shaft_power_w,
             eop_electric_power_w: eop.electric_power_w,
             eop_speed_rad_s: eop.pump.speed_rad_s,

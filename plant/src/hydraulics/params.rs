@@ -93,8 +93,37 @@ pub struct MopParams {
     pub displacement_cc_per_rev: f64,
     /// Delivered / geometric flow, (0, 1].
     pub volumetric_efficiency: f64,
-    /// Ideal / actual shaft torque, (0, 1].
+    /// Ideal / actual shaft torque of the pump itself, (0, 1].
     pub mechanical_efficiency: f64,
+    /// The other losses that scale with line pressure, as an efficiency on the pump's torque:
+    /// drag of the rotating seal rings that feed the clutches, (0, 1]; absent: 1 (none).
+    #[serde(default = "one")]
+    pub seal_ring_efficiency: f64,
+    /// Input speed from which the MOP alone must cover the hot flow requirement (the EOP's
+    /// cut-out), rpm: what `displacement_cc_per_rev` was sized for, checked by a test.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sizing_speed_rpm: Option<f64>,
+    /// How the MOP's shaft power is computed; absent: `displacement`.
+    #[serde(default)]
+    pub pump_power_model: PumpPowerModel,
+}
+
+/// How the MOP's shaft power is computed (`[mop] pump_power_model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PumpPowerModel {
+    /// A fixed-displacement pump delivers its whole flow at line pressure:
+    /// `P_sh = P D w / (2 pi eta_mech eta_seal)`, rising with speed.
+    #[default]
+    Displacement,
+    /// The paper's eq. 2 with its assumption that supply just meets demand:
+    /// `P_sh = P Q / (eta_vol eta_mech eta_seal)` with `Q = min(Q_req(P), Q_mop)`, the required
+    /// flow (the MOP's share of it when it delivers less).
+    RequiredFlow,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// `[eop]`: electric oil pump, its motor and the DC/DC converter feeding it.
@@ -279,6 +308,10 @@ impl HydraulicsParams {
         positive("mop.displacement_cc_per_rev", m.displacement_cc_per_rev)?;
         efficiency("mop.volumetric_efficiency", m.volumetric_efficiency)?;
         efficiency("mop.mechanical_efficiency", m.mechanical_efficiency)?;
+        efficiency("mop.seal_ring_efficiency", m.seal_ring_efficiency)?;
+        if let Some(n) = m.sizing_speed_rpm {
+            positive("mop.sizing_speed_rpm", n)?;
+        }
 
         let e = &self.eop;
         positive("eop.displacement_cc_per_rev", e.displacement_cc_per_rev)?;

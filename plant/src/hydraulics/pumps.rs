@@ -14,7 +14,15 @@
 //! Qreq there under its assumption that supply just meets demand; a fixed-displacement pump
 //! delivers its whole flow at line pressure whatever the demand and the regulator spills the
 //! excess, so Q here is the delivered flow and the loss scales with line pressure, not with
-//! the demand.
+//! the demand (`pump_power_model = "displacement"`, the default).
+//!
+//! The MOP's torque also carries the other losses that scale with line pressure: the drag of
+//! the rotating seal rings that feed the clutch pistons (4-10 rings in a planetary AT), as an
+//! efficiency eta_seal on the pump's torque, T = P D / (2 pi eta_mech eta_seal).
+//!
+//! `pump_power_model = "required_flow"` computes the MOP's power as the paper's eq. 2 does,
+//! P_sh = P Q / (eta_vol eta_mech eta_seal) with Q = min(Qreq(P), Q_mop): the required flow,
+//! independent of speed once the MOP delivers it, and T = P_sh / w.
 //!
 //! MOP: shaft = AT input shaft. Only forward rotation pumps (the suction side runs dry in
 //! reverse \[A\]); for w <= 0 flow and torque are zero. The torque loads the input shaft, >= 0,
@@ -34,7 +42,7 @@
 //! Sources: TARGET_HEV.md (EOP 6.46 cc/rev, 100-2500 rpm \[R\]; MOP 10-14 cc/rev,
 //! efficiencies \[A\]); paper section 2.2, eq. 2.
 
-use super::params::{EopParams, MopParams};
+use super::params::{EopParams, MopParams, PumpPowerModel};
 use hil_common::units::{M3_PER_CC, RAD_S_PER_RPM};
 
 /// Mechanical oil pump in SI.
@@ -46,10 +54,16 @@ pub struct Mop {
     pub volumetric_efficiency: f64,
     /// eta_mech.
     pub mechanical_efficiency: f64,
+    /// eta_seal.
+    pub seal_ring_efficiency: f64,
+    /// How the shaft power is computed.
+    pub power_model: PumpPowerModel,
     /// eta_vol * D / (2 pi), m^3/rad.
     flow_per_rad: f64,
-    /// D / (2 pi eta_mech), N m/Pa.
+    /// D / (2 pi eta_mech eta_seal), N m/Pa.
     torque_per_pa: f64,
+    /// 1 / (eta_vol eta_mech eta_seal).
+    inv_overall_efficiency: f64,
 }
 
 /// What a pump does in one step.
@@ -69,12 +83,16 @@ impl Mop {
     /// From `[mop]`.
     pub fn new(p: &MopParams) -> Self {
         let d = p.displacement_cc_per_rev * M3_PER_CC / std::f64::consts::TAU;
+        let hydro_mechanical = p.mechanical_efficiency * p.seal_ring_efficiency;
         Self {
             displacement_m3_per_rad: d,
             volumetric_efficiency: p.volumetric_efficiency,
             mechanical_efficiency: p.mechanical_efficiency,
+            seal_ring_efficiency: p.seal_ring_efficiency,
+            power_model: p.pump_power_model,
             flow_per_rad: p.volumetric_efficiency * d,
-            torque_per_pa: d / p.mechanical_efficiency,
+            torque_per_pa: d / hydro_mechanical,
+            inv_overall_efficiency: (p.volumetric_efficiency * hydro_mechanical).recip(),
         }
     }
 
@@ -83,14 +101,27 @@ impl Mop {
         self.flow_per_rad * forward(input_speed_rad_s)
     }
 
-    /// Flow, torque and power at input-shaft speed `input_speed_rad_s` and line pressure
-    /// `line_pressure_pa`.
-    pub fn point(&self, input_speed_rad_s: f64, line_pressure_pa: f64) -> PumpPoint {
+    /// Flow, torque and power at input-shaft speed `input_speed_rad_s`, line pressure
+    /// `line_pressure_pa` and required flow `demand_flow_m3_s` (used by the `required_flow`
+    /// power model only).
+    pub fn point(
+        &self,
+        input_speed_rad_s: f64,
+        line_pressure_pa: f64,
+        demand_flow_m3_s: f64,
+    ) -> PumpPoint {
         let w = forward(input_speed_rad_s);
-        let torque_nm = if w > 0.0 {
-            line_pressure_pa.max(0.0) * self.torque_per_pa
-        } else {
+        let p = line_pressure_pa.max(0.0);
+        let torque_nm = if w <= 0.0 {
             0.0
+        } else {
+            match self.power_model {
+                PumpPowerModel::Displacement => p * self.torque_per_pa,
+                PumpPowerModel::RequiredFlow => {
+                    let q = demand_flow_m3_s.max(0.0).min(self.flow_per_rad * w);
+                    p * q * self.inv_overall_efficiency / w
+                }
+            }
         };
         PumpPoint {
             speed_rad_s: w,
