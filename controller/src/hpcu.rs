@@ -16,6 +16,13 @@
 //! the battery, limited by a charging power that falls to zero as SOC rises from `soc_target` to
 //! `soc_max_charge` (the charge-sustaining band) and by the motor and battery limits; if
 //! T_req > T_OOL the motor assists with T_req - T_OOL within its and the battery's limits.
+//! Above the band an SOC feedback discharges the battery, whatever the cycle: the motor takes
+//! P_dis = min(K_soc (SOC - soc_max_charge), P_dis,max) of the demand (K_soc in W per unit SOC,
+//! `soc_feedback_kw_per_soc`), T_e = T_req - P_dis / w, within the motor's limit. Without it
+//! regeneration on a cycle with little EV driving (highway) fills the battery, since the
+//! engine on its line has nothing to give back. While moving, both act on
+//! SOC + k v^2 (k from `kinetic_soc_reserve_at_100_kmh`): the band sits lower by the SOC the
+//! kinetic energy will return in the stop.
 //!
 //! Regenerative braking (paper section 4.2.3). The motor generates T_m = max(T_req * f(v), T_min)
 //! with T_min from the motor's generating limit and the battery's charge limit, f fading from 1
@@ -37,6 +44,9 @@ use hil_common::units::{MPS_PER_KMH, PA_PER_BAR, RAD_S_PER_RPM, W_PER_KW};
 /// Speed below which power limits are not turned into torque limits (T = P / w would blow up);
 /// a numerical guard, not a physical parameter.
 const SPEED_FLOOR_RAD_S: f64 = 1.0;
+
+/// Speed at which `kinetic_soc_reserve_at_100_kmh` is stated, km/h (the key's name).
+const KINETIC_REFERENCE_KMH: f64 = 100.0;
 
 /// Where the engine coupling is in its sequence.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,6 +129,9 @@ struct Params {
     soc_target: f64,
     soc_max_charge: f64,
     charge_max_w: f64,
+    soc_feedback_w_per_soc: f64,
+    discharge_max_w: f64,
+    kinetic_soc_per_mps2: f64,
     assist_soc_min: f64,
     batt_margin: f64,
     regen_full_mps: f64,
@@ -215,6 +228,10 @@ impl Hpcu {
             soc_target: h.soc_target,
             soc_max_charge: h.soc_max_charge,
             charge_max_w: h.charge_power_max_kw * W_PER_KW,
+            soc_feedback_w_per_soc: h.soc_feedback_kw_per_soc * W_PER_KW,
+            discharge_max_w: h.discharge_power_max_kw * W_PER_KW,
+            kinetic_soc_per_mps2: h.kinetic_soc_reserve_at_100_kmh
+                / (KINETIC_REFERENCE_KMH * MPS_PER_KMH).powi(2),
             assist_soc_min: h.assist_soc_min,
             batt_margin: h.battery_power_margin,
             regen_full_mps: h.regen_full_speed_kmh * MPS_PER_KMH,
@@ -518,11 +535,21 @@ impl Hpcu {
         let t_ool = p.ool.eval(w).min(t_e_max);
         let w_guard = w.abs().max(SPEED_FLOOR_RAD_S);
         if t_req <= t_ool {
+            // The band moves down while moving by the SOC the stop will give back.
+            let v = s.vehicle_speed_mps.max(0.0);
+            let soc = s.soc + p.kinetic_soc_per_mps2 * v * v;
             // Surplus charges the battery within the SOC band and the motor's generating limit.
             let band =
-                ((p.soc_max_charge - s.soc) / (p.soc_max_charge - p.soc_target)).clamp(0.0, 1.0);
+                ((p.soc_max_charge - soc) / (p.soc_max_charge - p.soc_target)).clamp(0.0, 1.0);
             let t_charge = (p.charge_max_w * band / w_guard).min(-t_m_min);
-            t_ool.min(t_req + t_charge)
+            // Above the band the SOC feedback discharges: the motor takes a share of the demand
+            // proportional to the SOC excess, within its limit.
+            let excess = (soc - p.soc_max_charge).max(0.0);
+            let t_discharge = ((p.soc_feedback_w_per_soc * excess).min(p.discharge_max_w)
+                / w_guard)
+                .min(t_m_max.max(0.0))
+                .min(t_req);
+            t_ool.min(t_req + t_charge) - t_discharge
         } else {
             // Motor assists beyond the line, unless SOC is too low; the engine covers the rest.
             let assist = if s.soc > p.assist_soc_min {

@@ -35,6 +35,14 @@ pub struct HpcuCal {
     pub soc_hysteresis: f64,
     /// Surplus charging power at or below the target SOC, kW.
     pub charge_power_max_kw: f64,
+    /// SOC feedback above `soc_max_charge`: battery discharge power per unit SOC excess, kW
+    /// (the motor takes that power from the engine's share in HEV).
+    pub soc_feedback_kw_per_soc: f64,
+    /// Highest discharge power the SOC feedback asks for, kW.
+    pub discharge_power_max_kw: f64,
+    /// SOC the recoverable kinetic energy at 100 km/h stands for: the charge-sustaining band
+    /// sits this much x (v / 100 km/h)^2 lower while moving, so that the stop refills it.
+    pub kinetic_soc_reserve_at_100_kmh: f64,
     /// SOC below which the motor does not assist.
     pub assist_soc_min: f64,
     /// Fraction of the battery's reported power limits used.
@@ -121,6 +129,30 @@ impl HpcuCal {
             0.0,
             200.0,
             "kW",
+        )?;
+        check_range(
+            f,
+            "hpcu.soc_feedback_kw_per_soc",
+            h.soc_feedback_kw_per_soc,
+            0.0,
+            10000.0,
+            "kW per unit SOC",
+        )?;
+        check_range(
+            f,
+            "hpcu.discharge_power_max_kw",
+            h.discharge_power_max_kw,
+            0.0,
+            200.0,
+            "kW",
+        )?;
+        check_range(
+            f,
+            "hpcu.kinetic_soc_reserve_at_100_kmh",
+            h.kinetic_soc_reserve_at_100_kmh,
+            0.0,
+            0.5,
+            "",
         )?;
         check_positive(
             f,

@@ -1,0 +1,56 @@
+//! Issue 14: the HPCU sustains charge by its own SOC feedback on any standard cycle, under both
+//! line-pressure strategies, and nothing slips.
+
+use controller::Calibration;
+use hil_tools::study::run_with;
+use plant::config::PlantConfig;
+use plant::cycle::Cycle;
+use shm_schema::Strategy;
+
+/// Largest |SOC end - SOC start| allowed (issue 14).
+const DSOC_MAX: f64 = 0.05;
+
+fn cycles() -> [(&'static str, Cycle); 2] {
+    let hwfet = concat!(env!("CARGO_MANIFEST_DIR"), "/../plant/data/hwfet.csv");
+    [
+        ("FTP-72", Cycle::resolve("ftp72").expect("ftp72")),
+        ("HWFET", Cycle::resolve(hwfet).expect("hwfet.csv")),
+    ]
+}
+
+#[test]
+fn soc_ends_within_0_05_of_its_start_on_ftp72_and_hwfet_under_both_strategies_without_slip() {
+    let cfg = PlantConfig::builtin().unwrap();
+    let cal = Calibration::builtin().unwrap();
+    for (name, cycle) in cycles() {
+        for strategy in [Strategy::Existing, Strategy::Optimal] {
+            let s = run_with(&cfg, &cal, &cycle, strategy).expect("run");
+            let dsoc = s.soc_end - s.soc_start;
+            assert!(
+                dsoc.abs() <= DSOC_MAX,
+                "{name} {strategy}: SOC {} -> {} (dSOC {dsoc:+.4})",
+                s.soc_start,
+                s.soc_end
+            );
+            assert_eq!(s.slip_events, 0, "{name} {strategy}: slip");
+        }
+    }
+}
+
+#[test]
+fn without_the_soc_feedback_the_highway_fills_the_battery() {
+    // The negative control: the feedback and the kinetic reserve off, HWFET ends far above
+    // its start, so the test above can fail.
+    let cfg = PlantConfig::builtin().unwrap();
+    let mut cal = Calibration::builtin().unwrap();
+    cal.controller.hpcu.soc_feedback_kw_per_soc = 0.0;
+    cal.controller.hpcu.kinetic_soc_reserve_at_100_kmh = 0.0;
+    let [_, (_, hwfet)] = cycles();
+    let s = run_with(&cfg, &cal, &hwfet, Strategy::Existing).expect("run");
+    assert!(
+        s.soc_end - s.soc_start > DSOC_MAX,
+        "SOC {} -> {}",
+        s.soc_start,
+        s.soc_end
+    );
+}
