@@ -9,7 +9,7 @@
 //!   r(T) -> 1 - C_UD / (N_UD C_mode),
 //! with C the capacity coefficients (N m/Pa). The figure reported is the mean of r over the
 //! torque range the optimal run's input torque spans in region E (4th gear, HEV, cycle time
-//! 345-360 s), sampled uniformly in T.
+//! 345-360 s; its 5th to 95th percentile), sampled uniformly in T.
 //!
 //! The cycle-mean figure of `hil compare` (mean pressure in 4th HEV against mean pressure in 2nd
 //! HEV over the whole cycle) compares different torques and stands beside this one, labelled.
@@ -22,6 +22,8 @@ use crate::figures::Trace;
 
 /// Region Q of FTP-72 (paper section 5.4), cycle time, s.
 pub const REGION_Q_S: (f64, f64) = (345.0, 360.0);
+/// Percentiles of region E's input torque that bound its range.
+pub const REGION_E_PERCENTILES: (f64, f64) = (0.05, 0.95);
 /// Samples of the mean over the torque range.
 const SAMPLES: usize = 201;
 
@@ -43,26 +45,30 @@ pub fn mean_over_range_pct(lp: &LinePressureCalibration, lo_nm: f64, hi_nm: f64)
     sum / SAMPLES as f64
 }
 
-/// Input-torque range of region E in a trace: rows in region Q, 4th gear, HEV, moving; N m.
-/// None when the trace has no such row.
+/// Input-torque range of region E in a trace: the 5th to the 95th percentile of |T_in| over
+/// the rows in region Q, 4th gear, HEV, moving (the percentiles leave out the short peaks of a
+/// shift or a blend), N m. None when the trace has no such row.
 pub fn region_e_torque_range(trace: &Trace) -> Result<Option<(f64, f64)>> {
     let t = trace.col("cycle_time_s")?;
     let gear = trace.col("gear")?;
     let mode = trace.col("mode")?;
     let v = trace.col("vehicle_speed_kmh")?;
     let tq = trace.col("input_torque_nm")?;
-    let mut range: Option<(f64, f64)> = None;
-    for i in 0..trace.len() {
-        let in_e = (REGION_Q_S.0..=REGION_Q_S.1).contains(&t[i])
-            && gear[i] as i64 == 4
-            && mode[i] as i64 == 1
-            && v[i] > 0.5;
-        if in_e {
-            let a = tq[i].abs();
-            range = Some(range.map_or((a, a), |(lo, hi)| (lo.min(a), hi.max(a))));
-        }
+    let mut e: Vec<f64> = (0..trace.len())
+        .filter(|&i| {
+            (REGION_Q_S.0..=REGION_Q_S.1).contains(&t[i])
+                && gear[i] as i64 == 4
+                && mode[i] as i64 == 1
+                && v[i] > 0.5
+        })
+        .map(|i| tq[i].abs())
+        .collect();
+    if e.is_empty() {
+        return Ok(None);
     }
-    Ok(range)
+    e.sort_by(f64::total_cmp);
+    let at = |q: f64| e[((e.len() - 1) as f64 * q).round() as usize];
+    Ok(Some((at(REGION_E_PERCENTILES.0), at(REGION_E_PERCENTILES.1))))
 }
 
 /// The limit `1 - C_UD / (N_UD C_mode)` in %, from the capacities, N m/Pa.
