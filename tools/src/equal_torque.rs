@@ -68,7 +68,10 @@ pub fn region_e_torque_range(trace: &Trace) -> Result<Option<(f64, f64)>> {
     }
     e.sort_by(f64::total_cmp);
     let at = |q: f64| e[((e.len() - 1) as f64 * q).round() as usize];
-    Ok(Some((at(REGION_E_PERCENTILES.0), at(REGION_E_PERCENTILES.1))))
+    Ok(Some((
+        at(REGION_E_PERCENTILES.0),
+        at(REGION_E_PERCENTILES.1),
+    )))
 }
 
 /// The limit `1 - C_UD / (N_UD C_mode)` in %, from the capacities, N m/Pa.
