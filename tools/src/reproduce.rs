@@ -75,8 +75,10 @@ pub enum FigureName {
     /// FTP-72 fuel saving, SOC-corrected, %.
     Ftp72SavingPct,
     /// Bench, 3rd gear EV, %.
+    #[serde(rename = "bench_3rd_pct")]
     Bench3rdPct,
     /// Bench, 1st gear EV, %.
+    #[serde(rename = "bench_1st_pct")]
     Bench1stPct,
     /// 4th below 2nd, HEV, map at equal torque over region E, %.
     FourthBelowSecondEqualTorquePct,
