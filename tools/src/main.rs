@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use hil_tools::{
-    bench, bench_test, bindings, compare, doctor, exit, fmu, golden, map, ool, run, soak, study,
-    test,
+    bench, bench_test, bindings, compare, doctor, exit, fmu, golden, map, ool, reproduce, run,
+    soak, study, test,
 };
 
 /// HIL plant server for line-pressure control of an AT-based parallel HEV.
@@ -33,6 +33,8 @@ enum Command {
     BenchTest(bench_test::Args),
     /// Parameter study: how the fuel saving moves with one assumption.
     Study(study::Args),
+    /// Search each existing-law family for the members that reproduce the paper's figures.
+    Reproduce(reproduce::Args),
     /// Latency benchmarks beside the host's own limits.
     Bench(bench::Args),
     /// Grade this host for real-time use.
@@ -59,6 +61,7 @@ fn main() -> ExitCode {
         Command::Map(a) => map::main(a),
         Command::BenchTest(a) => bench_test::main(a),
         Command::Study(a) => study::main(a),
+        Command::Reproduce(a) => reproduce::main(a),
         Command::Bench(a) => bench::main(a),
         Command::Doctor(a) => doctor::main(a),
         Command::Golden(a) => golden::main(a),
