@@ -37,7 +37,7 @@ fn json(out: &Output) -> Value {
 fn deterministic(mut v: Value) -> Value {
     for s in v["scenarios"].as_array_mut().unwrap() {
         let sum = s["summary"].as_object_mut().unwrap();
-        for k in ["run_id", "wall_s", "steps_per_s", "latency"] {
+        for k in ["run_id", "wall_s", "steps_per_s", "latency", "cpu"] {
             sum.remove(k);
         }
     }
@@ -202,7 +202,7 @@ fn a_failing_expectation_exits_1_and_is_named_on_the_line_in_json_and_in_junit()
     let p = dir.join("strict.toml");
     let text = std::fs::read_to_string(suite().join("02_eop_fail_in_ev_launch.toml"))
         .unwrap()
-        .replace("value = 0.5", "value = 0.2");
+        .replace("value = 0.2", "value = 0.1");
     std::fs::write(&p, text).unwrap();
     let junit = dir.join("j.xml");
     let out = hil()
@@ -218,7 +218,7 @@ fn a_failing_expectation_exits_1_and_is_named_on_the_line_in_json_and_in_junit()
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("FAIL "), "{stdout}");
     assert!(
-        stdout.contains("longest(slip) = ") && stdout.contains("(expected <= 0.2)"),
+        stdout.contains("longest(slip) = ") && stdout.contains("(expected <= 0.1)"),
         "{stdout}"
     );
     let xml = std::fs::read_to_string(&junit).unwrap();
@@ -229,7 +229,7 @@ fn a_failing_expectation_exits_1_and_is_named_on_the_line_in_json_and_in_junit()
     let s = &r["scenarios"][0];
     assert_eq!(s["verdict"], "fail");
     assert_eq!(s["failed"][0]["metric"], "longest(slip)");
-    assert!(s["failed"][0]["value"].as_f64().unwrap() > 0.2);
+    assert!(s["failed"][0]["value"].as_f64().unwrap() > 0.1);
 }
 
 #[test]
