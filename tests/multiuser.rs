@@ -93,6 +93,23 @@ fn spawn_as(user: &str, bin: &Path, cwd: &Path, run_id: &str, out: &Path) -> Chi
         .expect("spawn runuser")
 }
 
+/// Root's `hil run --duration 2 --pacing realtime` of run `id` into `out`.
+fn root_run(bin: &Path, id: &str, out: &Path) -> Command {
+    let mut c = Command::new(bin.join("hil"));
+    c.args([
+        "run",
+        "--duration",
+        "2",
+        "--pacing",
+        "realtime",
+        "--run-id",
+        id,
+        "--out",
+    ])
+    .arg(out);
+    c
+}
+
 fn text(o: &Output) -> String {
     format!(
         "stdout:\n{}\nstderr:\n{}",
@@ -165,18 +182,7 @@ fn a_second_user_runs_beside_root_cannot_block_its_names_and_a_squatted_root_is_
     // (a) The user's run and root's run at the same time, the same run id: both complete.
     let id = run_id("mu");
     let mut theirs = spawn_as(&user.name, &bin, &home, &id, &home.join("out"));
-    let mut ours = Command::new(bin.join("hil"))
-        .args([
-            "run",
-            "--duration",
-            "2",
-            "--pacing",
-            "realtime",
-            "--run-id",
-            &id,
-            "--out",
-        ])
-        .arg(dir.join("root-out"))
+    let mut ours = root_run(&bin, &id, &dir.join("root-out"))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -279,18 +285,7 @@ fn a_second_user_runs_beside_root_cannot_block_its_names_and_a_squatted_root_is_
         taken > 0,
         "the user could take none of the names: {squat:?}"
     );
-    let again = Command::new(bin.join("hil"))
-        .args([
-            "run",
-            "--duration",
-            "2",
-            "--pacing",
-            "realtime",
-            "--run-id",
-            &id,
-            "--out",
-        ])
-        .arg(dir.join("root-out-again"))
+    let again = root_run(&bin, &id, &dir.join("root-out-again"))
         .output()
         .unwrap();
     for n in &squat {

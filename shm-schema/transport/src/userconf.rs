@@ -364,9 +364,9 @@ pub fn config_for_prefix(prefix: &str) -> Result<&'static Config, TransportError
     config_with_prefix(prefix)
 }
 
-/// Removes this user's files in /dev/shm that start with `prefix` (a dead run's leftovers, such
-/// as its global management segment). Returns how many were removed.
-pub fn remove_prefix_files(prefix: &str) -> usize {
+/// Removes this user's regular files in /dev/shm whose names start with run prefix `prefix`
+/// and end with `suffix` ("" for all). Returns how many were removed.
+fn remove_shm_files(prefix: &str, suffix: &str) -> usize {
     if !is_run_prefix(prefix) {
         return 0;
     }
@@ -376,7 +376,7 @@ pub fn remove_prefix_files(prefix: &str) -> usize {
     let mut n = 0;
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        if !name.starts_with(prefix) {
+        if !name.starts_with(prefix) || !name.ends_with(suffix) {
             continue;
         }
         let ours = std::fs::symlink_metadata(e.path())
@@ -389,28 +389,15 @@ pub fn remove_prefix_files(prefix: &str) -> usize {
     n
 }
 
+/// Removes this user's files in /dev/shm that start with `prefix` (a dead run's leftovers, such
+/// as its global management segment). Returns how many were removed.
+pub fn remove_prefix_files(prefix: &str) -> usize {
+    remove_shm_files(prefix, "")
+}
+
 /// Removes the global management segment(s) of run prefix `prefix` from /dev/shm.
 pub fn remove_global_mgmt(prefix: &str) -> usize {
-    if !is_run_prefix(prefix) {
-        return 0;
-    }
-    let Ok(rd) = std::fs::read_dir("/dev/shm") else {
-        return 0;
-    };
-    let mut n = 0;
-    for e in rd.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if name.starts_with(prefix)
-            && name.ends_with(".global_mgmt")
-            && std::fs::symlink_metadata(e.path())
-                .map(|m| m.file_type().is_file() && m.uid() == uid())
-                .unwrap_or(false)
-            && std::fs::remove_file(e.path()).is_ok()
-        {
-            n += 1;
-        }
-    }
-    n
+    remove_shm_files(prefix, ".global_mgmt")
 }
 
 /// Removes prefix files under `<root>/runs` whose plant is no longer alive, and wake-flag
