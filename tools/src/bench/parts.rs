@@ -350,6 +350,10 @@ pub struct LockstepPart {
     pub ratio_of_medians: Option<f64>,
     /// CPU time stolen by the hypervisor during the part, %.
     pub steal_pct: Option<f64>,
+    /// The plant process's CPU time over the loop, percent of one core (summary `cpu`).
+    pub cpu_pct_plant: f64,
+    /// The controller process's CPU time over the loop's wall time, percent of one core.
+    pub cpu_pct_controller: Option<f64>,
 }
 
 /// The limit the lockstep loop is measured against, from the parts that ran before it.
@@ -407,6 +411,8 @@ pub fn lockstep(plan: &Plan, limit: Limit) -> Result<Measured<LockstepPart>> {
         command_delivery: figure("command_delivery"),
         ratio_of_medians,
         steal_pct: host::steal_pct(cpu0, host::cpu_times()),
+        cpu_pct_plant: sm.cpu.plant_pct,
+        cpu_pct_controller: sm.cpu.controller_pct,
     };
     let kept = run_hists("lockstep", r.hists, start, r.elapsed, |t| t == "turnaround");
     Ok(Measured { part, kept })
@@ -460,6 +466,10 @@ pub struct RealtimePart {
     pub command_delivery: Option<Figure>,
     /// CPU time stolen by the hypervisor during the part, %.
     pub steal_pct: Option<f64>,
+    /// The plant process's CPU time over the loop, percent of one core (summary `cpu`).
+    pub cpu_pct_plant: f64,
+    /// The controller process's CPU time over the loop's wall time, percent of one core.
+    pub cpu_pct_controller: Option<f64>,
 }
 
 /// Runs the realtime part.
@@ -503,6 +513,8 @@ pub fn realtime(plan: &Plan) -> Result<Measured<RealtimePart>> {
         plant_step: figure("plant_step"),
         command_delivery: figure("command_delivery"),
         steal_pct: host::steal_pct(cpu0, host::cpu_times()),
+        cpu_pct_plant: sm.cpu.plant_pct,
+        cpu_pct_controller: sm.cpu.controller_pct,
     };
     let kept = run_hists("realtime", r.hists, start, r.elapsed, |t| {
         t != "command_delivery"
