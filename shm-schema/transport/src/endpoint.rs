@@ -239,9 +239,6 @@ struct Adapt {
     jitter: Cell<u64>,
     /// Running mean of how late this process's timed sleeps wake.
     late: Cell<u64>,
-    /// Waits that ended by spinning, and by blocking (for the CPU-use picture).
-    spun: Cell<u64>,
-    blocked: Cell<u64>,
 }
 
 fn ewma(c: &Cell<u64>, x: u64) {
@@ -300,10 +297,8 @@ impl Adapt {
         self.last_arrival.set(t);
         let s = self.spin_ns.get();
         if spun {
-            self.spun.set(self.spun.get() + 1);
             self.spin_ns.set((s * 2).min(SPIN_MAX_NS));
         } else {
-            self.blocked.set(self.blocked.get() + 1);
             self.spin_ns.set((s / 2).max(SPIN_MIN_NS));
         }
     }
@@ -644,11 +639,6 @@ impl<Tx: Debug + ZeroCopySend + Copy + 'static, Rx: Debug + ZeroCopySend + Copy 
             }
             w => Ok(w),
         }
-    }
-
-    /// Hybrid waits so far that met the sample while spinning, and that blocked for it.
-    pub fn hybrid_counts(&self) -> (u64, u64) {
-        (self.adapt.spun.get(), self.adapt.blocked.get())
     }
 
     /// Blocks on the peer's notifications until a sample is queued or `deadline_ns` passes.

@@ -406,13 +406,14 @@ pub fn remove_dead_run_prefix_files() -> usize {
     let Ok(rd) = std::fs::read_dir(runs_dir()) else {
         return 0;
     };
+    let live = live_run_prefix_set();
     let mut n = 0;
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         if let Some(prefix) = name.strip_suffix(".wake") {
             // A dead run's wake flags: no live plant publishes that prefix.
             if is_run_prefix(prefix)
-                && !live_run_prefix_set().iter().any(|p| p == prefix)
+                && !live.iter().any(|p| p == prefix)
                 && std::fs::remove_file(e.path()).is_ok()
             {
                 n += 1;
