@@ -24,6 +24,13 @@
 //! SOC + k v^2 (k from `kinetic_soc_reserve_at_100_kmh`): the band sits lower by the SOC the
 //! kinetic energy will return in the stop.
 //!
+//! EV glide (`ev_glide`, off in the built-in calibration). Once SOC + k v^2 reaches
+//! `ev_glide_soc_on`, the vehicle drives electrically whatever its speed up to
+//! `ev_glide_max_speed_kmh`, while the required power stays below `ev_glide_power_max_kw` and
+//! below what battery and motor can give, until SOC + k v^2 is back at `soc_target`; the engine
+//! then charges on its line again. At light load this replaces an engine throttled to the road
+//! load with one on its line part of the time.
+//!
 //! Regenerative braking (paper section 4.2.3). The motor generates T_m = max(T_req * f(v), T_min)
 //! with T_min from the motor's generating limit and the battery's charge limit, f fading from 1
 //! to 0 at low speed; friction brakes take the rest: T_fb = (T_m - T_req) * r_g * r_fd >= 0.
@@ -137,6 +144,11 @@ struct Params {
     regen_full_mps: f64,
     regen_zero_mps: f64,
     torque_rate_nm_s: f64,
+    glide: bool,
+    glide_soc_on: f64,
+    glide_v_max_mps: f64,
+    glide_p_max_w: f64,
+    glide_p_enter_w: f64,
     isg_max_nm: f64,
     isg_kp: f64,
     isg_ki: f64,
@@ -171,6 +183,8 @@ pub struct Hpcu {
     last_step: Option<u64>,
     torque_cmd_nm: f64,
     soc_low_latched: bool,
+    gliding: bool,
+    glides: u64,
     mode_changes: u64,
     aborted_starts: u64,
 }
@@ -237,6 +251,11 @@ impl Hpcu {
             regen_full_mps: h.regen_full_speed_kmh * MPS_PER_KMH,
             regen_zero_mps: h.regen_zero_speed_kmh * MPS_PER_KMH,
             torque_rate_nm_s: h.torque_rate_limit_nm_per_s,
+            glide: h.ev_glide,
+            glide_soc_on: h.ev_glide_soc_on,
+            glide_v_max_mps: h.ev_glide_max_speed_kmh * MPS_PER_KMH,
+            glide_p_max_w: h.ev_glide_power_max_kw * W_PER_KW,
+            glide_p_enter_w: (h.ev_glide_power_max_kw - h.pwr_hysteresis_kw) * W_PER_KW,
             isg_max_nm: m.isg_max_torque_nm,
             isg_kp: m.isg_speed_kp_nm_per_rad_s,
             isg_ki: m.isg_speed_ki_nm_per_rad,
@@ -264,6 +283,8 @@ impl Hpcu {
             last_step: None,
             torque_cmd_nm: 0.0,
             soc_low_latched: false,
+            gliding: false,
+            glides: 0,
             mode_changes: 0,
             aborted_starts: 0,
         })
@@ -272,6 +293,11 @@ impl Hpcu {
     /// Completed EV -> HEV changes (clutch locked).
     pub fn mode_changes(&self) -> u64 {
         self.mode_changes
+    }
+
+    /// EV glides begun (`ev_glide`).
+    pub fn glides(&self) -> u64 {
+        self.glides
     }
 
     /// Engine starts abandoned because the engine did not synchronise in time.
@@ -337,6 +363,31 @@ impl Hpcu {
         } else if s.soc > p.soc_min_ev + p.soc_hyst {
             self.soc_low_latched = false;
         }
+        // EV glide: from ev_glide_soc_on down to soc_target, at light load and within its speed.
+        if p.glide {
+            let soc_k = s.soc + p.kinetic_soc_per_mps2 * v * v;
+            // Within what the battery and the motor can give now, less the hysteresis to enter.
+            let available_w = (s.battery_max_discharge_w.max(0.0) * p.batt_margin)
+                .min(s.motor_max_torque_nm.max(0.0) * w_in.max(0.0));
+            let exit_w = p.glide_p_max_w.min(available_w);
+            let enter_w = p
+                .glide_p_enter_w
+                .min(available_w - (p.glide_p_max_w - p.glide_p_enter_w));
+            if self.gliding {
+                self.gliding = !(soc_k <= p.soc_target
+                    || required_power_w > exit_w
+                    || v > p.glide_v_max_mps
+                    || self.soc_low_latched);
+            } else if soc_k >= p.glide_soc_on
+                && required_power_w < enter_w
+                && v <= p.glide_v_max_mps
+                && !self.soc_low_latched
+            {
+                self.gliding = true;
+                self.glides += 1;
+            }
+        }
+        let gliding = self.gliding;
         let coupled_like = matches!(
             self.coupling,
             Coupling::Engaging | Coupling::BlendIn | Coupling::Coupled
@@ -347,12 +398,12 @@ impl Hpcu {
             let dwell = step.saturating_sub(self.hev_since) < p.dwell_steps;
             w_in >= p.w_off_rad_s
                 && (dwell
-                    || required_power_w > p.pwr_off_w
-                    || v > p.v_off_mps
-                    || self.soc_low_latched)
+                    || self.soc_low_latched
+                    || (!gliding && (required_power_w > p.pwr_off_w || v > p.v_off_mps)))
         } else {
             w_in >= p.w_on_rad_s
-                && (required_power_w > p.pwr_on_w || v > p.v_on_mps || self.soc_low_latched)
+                && (self.soc_low_latched
+                    || (!gliding && (required_power_w > p.pwr_on_w || v > p.v_on_mps)))
         };
 
         // Coupling state machine.

@@ -345,6 +345,39 @@ mod tests {
         s
     }
 
+    /// Runs 100 steps from step 10 000 at 80 km/h in 6th, 4.9 kW of demand, SOC `soc`, with EV
+    /// glide on or off, and returns the coupling phase the HPCU ends in.
+    fn coupling_at_80_kmh_light_load(glide: bool, soc: f64) -> hpcu::Coupling {
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.hpcu.ev_glide = glide;
+        let mut c = Controller::new(cal, Strategy::Optimal);
+        // 0.025 x 2860 N m x 22.2 m/s / 0.325 m = 4.9 kW, below ev_glide_power_max_kw less
+        // its hysteresis.
+        for k in 10_000..10_100 {
+            let mut s = state(k, 6, 80.0, 0.025, 0.0);
+            s.soc = soc;
+            let _ = c.update(&s);
+        }
+        c.hpcu().coupling()
+    }
+
+    #[test]
+    fn ev_glide_keeps_the_engine_off_above_vset_hev_only_while_soc_is_high() {
+        use hpcu::Coupling;
+        // Above Vset_HEV (50 km/h) without glide the engine starts whatever the SOC.
+        assert_eq!(
+            coupling_at_80_kmh_light_load(false, 0.64),
+            Coupling::Starting
+        );
+        // With glide and SOC above ev_glide_soc_on, it stays off ...
+        assert_eq!(coupling_at_80_kmh_light_load(true, 0.64), Coupling::Open);
+        // ... and with SOC + kinetic reserve (0.072 x 0.64 = 0.046) below soc_target, it starts.
+        assert_eq!(
+            coupling_at_80_kmh_light_load(true, 0.55),
+            Coupling::Starting
+        );
+    }
+
     #[test]
     fn the_tcu_starts_in_the_gear_the_plant_reports() {
         // 4th at 60 km/h, half pedal: inside the 4th-gear band of the schedule, so no shift.

@@ -54,3 +54,45 @@ fn without_the_soc_feedback_the_highway_fills_the_battery() {
         s.soc_end
     );
 }
+
+/// HWFET fuel the car's EPA label implies, g: 40 mpg highway, unadjusted by EPA's label formula
+/// 1/(0.001376 + 1.3466/HWFET) to about 57 mpg, 4.1 L/100 km over 16.51 km at 0.745 kg/L
+/// (../shared/reference/data/SOURCES.md).
+const HWFET_LABEL_G: f64 = 505.0;
+
+#[test]
+fn ev_glide_brings_hwfet_within_10_percent_of_the_label_and_off_it_does_not() {
+    let cfg = PlantConfig::builtin().unwrap();
+    let [_, (_, hwfet)] = cycles();
+    let run = |glide: bool| {
+        let mut cal = Calibration::builtin().unwrap();
+        cal.controller.hpcu.ev_glide = glide;
+        run_with(&cfg, &cal, &hwfet, Strategy::Existing).expect("run")
+    };
+    let (on, off) = (run(true), run(false));
+    assert_eq!(
+        run(true).trace_digest,
+        on.trace_digest,
+        "EV glide is deterministic"
+    );
+    for (name, s) in [("glide", &on), ("no glide", &off)] {
+        assert!(
+            (s.soc_end - s.soc_start).abs() <= DSOC_MAX,
+            "{name}: SOC {} -> {}",
+            s.soc_start,
+            s.soc_end
+        );
+        assert_eq!(s.slip_events, 0, "{name}: slip");
+        assert_eq!(s.out_of_band_s, 0.0, "{name}: out of EPA's speed band");
+    }
+    assert!(
+        on.fuel_soc_corrected_g <= 1.10 * HWFET_LABEL_G,
+        "with EV glide HWFET takes {:.1} g, label {HWFET_LABEL_G} g",
+        on.fuel_soc_corrected_g
+    );
+    assert!(
+        off.fuel_soc_corrected_g > 1.10 * HWFET_LABEL_G,
+        "without EV glide HWFET takes {:.1} g: the test above would not show the glide's effect",
+        off.fuel_soc_corrected_g
+    );
+}

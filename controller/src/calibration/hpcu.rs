@@ -53,6 +53,16 @@ pub struct HpcuCal {
     pub regen_zero_speed_kmh: f64,
     /// Slew limit of the input-torque demand, N m/s.
     pub torque_rate_limit_nm_per_s: f64,
+    /// EV glide: once the (kinetic-corrected) SOC reaches `ev_glide_soc_on`, drive electrically
+    /// at light load up to `ev_glide_max_speed_kmh`, the engine stopped, until SOC is back at
+    /// `soc_target`; off, the engine is always coupled above Vset_HEV.
+    pub ev_glide: bool,
+    /// SOC at which EV glide begins (between `soc_target` and `soc_max_charge`).
+    pub ev_glide_soc_on: f64,
+    /// Highest vehicle speed of EV glide, km/h.
+    pub ev_glide_max_speed_kmh: f64,
+    /// Highest required power of EV glide, kW (re-entered below this minus `pwr_hysteresis_kw`).
+    pub ev_glide_power_max_kw: f64,
 }
 
 impl HpcuCal {
@@ -182,6 +192,29 @@ impl HpcuCal {
             h.torque_rate_limit_nm_per_s,
             1.0e6,
             "N m/s",
+        )?;
+        check_range(
+            f,
+            "hpcu.ev_glide_soc_on",
+            h.ev_glide_soc_on,
+            h.soc_target,
+            h.soc_max_charge,
+            "(from soc_target to soc_max_charge)",
+        )?;
+        check_positive(
+            f,
+            "hpcu.ev_glide_max_speed_kmh",
+            h.ev_glide_max_speed_kmh,
+            250.0,
+            "km/h",
+        )?;
+        check_range(
+            f,
+            "hpcu.ev_glide_power_max_kw",
+            h.ev_glide_power_max_kw,
+            h.pwr_hysteresis_kw,
+            200.0,
+            "kW (at least pwr_hysteresis_kw)",
         )
     }
 }

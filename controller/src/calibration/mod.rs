@@ -285,6 +285,19 @@ mod tests {
     }
 
     #[test]
+    fn an_ev_glide_threshold_outside_the_soc_band_is_refused_naming_key_and_range() {
+        let e = edited("ev_glide_soc_on = 0.62 ", "ev_glide_soc_on = 0.70 ")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cal/controller.toml")
+                && e.contains("hpcu.ev_glide_soc_on")
+                && e.contains("0.6 to 0.63"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn shift_lines_inconsistent_with_gear_count_are_refused() {
         let e = edited(
             "    [65.0, 72.0, 85.0, 105.0, 130.0, 160.0],  # [A] 5-6\n",
