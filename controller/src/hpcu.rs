@@ -311,13 +311,28 @@ impl Hpcu {
     }
 
     /// Gear ratio used for torque conversion: the engaged gear, else the commanded one, else 1st.
-    fn ratio(&self, gear: i32, gear_cmd: i32) -> f64 {
+    /// During a shift between two gears it is the measured speed ratio w_in / w_out, held between
+    /// the two gears' ratios: it stays at the old gear's through fill and torque phase and moves
+    /// to the new one's with the input speed over the inertia phase, so that the demand reaches
+    /// the new gear's torque as the element locks instead of stepping there at lock-up.
+    fn ratio(&self, s: &PlantState, gear_cmd: i32) -> f64 {
         let pick = |g: i32| {
             (g >= 1 && (g as usize) <= self.p.gears).then(|| self.p.ratios[(g - 1) as usize])
         };
-        pick(gear)
+        let engaged = pick(s.gear)
             .or_else(|| pick(gear_cmd))
-            .unwrap_or(self.p.ratios[0])
+            .unwrap_or(self.p.ratios[0]);
+        match pick(gear_cmd) {
+            Some(to) if s.gear != gear_cmd && pick(s.gear).is_some() => {
+                let w_out = s.output_speed_rad_s;
+                if w_out > SPEED_FLOOR_RAD_S && s.input_speed_rad_s.is_finite() {
+                    (s.input_speed_rad_s / w_out).clamp(engaged.min(to), engaged.max(to))
+                } else {
+                    engaged
+                }
+            }
+            _ => engaged,
+        }
     }
 
     fn enter(&mut self, c: Coupling, step: u64) {
@@ -338,7 +353,7 @@ impl Hpcu {
         let v = s.vehicle_speed_mps.max(0.0);
         let w_in = s.input_speed_rad_s;
         let w_e = s.engine_speed_rad_s;
-        let r_total = self.ratio(s.gear, gear_cmd) * p.final_drive;
+        let r_total = self.ratio(s, gear_cmd) * p.final_drive;
         let accel = s.accel_pedal.clamp(0.0, 1.0);
         let brake = s.brake_pedal.clamp(0.0, 1.0);
         let wheel_demand_nm = accel * p.full_accel.eval(v) - brake * p.full_brake_nm;

@@ -43,7 +43,8 @@
 //! the motor takes the input torque away over the torque phase (the on-coming element waits at
 //! its kiss point, the off-going one lets go) and in the inertia phase leads as above with the
 //! whole of T lifted, so these shifts have a torque interruption instead of the off-going
-//! element's slip control a planetary AT would use (the plant has no slipping off-going path).
+//! element's slip control a planetary AT would use (not implemented here; the plant's off-going
+//! element does slip, with its residual capacity, once its path has broken loose).
 //! The motor can follow
 //! within a few ms; the engine's spark retard is slower and is not used here. After lock-up the
 //! request returns to zero linearly over `torque_restore_s`, while the on-coming element's
@@ -151,6 +152,7 @@ pub struct ShiftControl {
     integral_nm: f64,
     last_step: u64,
     last_intervention_nm: f64,
+    last_inertia_nm: f64,
     lock: Option<u64>,
 }
 
@@ -211,11 +213,14 @@ impl ShiftControl {
         self.lock = Some(k);
     }
 
-    /// The intervention while it is restored after lock-up at step `k`, N m.
+    /// The intervention while it is restored after lock-up at step `k`, N m. Its inertia part
+    /// (f J ds_ref/dt) ends at lock-up, with the slip whose inertia torque it stood for; the
+    /// rest (a lifted input torque) returns over `torque_restore_s`.
     pub fn restoring_nm(&self, p: &ShiftControlParams, k: u64) -> f64 {
         match self.lock {
             Some(l) if p.restore_steps > 0 && k < l + p.restore_steps => {
-                self.last_intervention_nm * (1.0 - (k - l) as f64 / p.restore_steps as f64)
+                (self.last_intervention_nm - self.last_inertia_nm)
+                    * (1.0 - (k - l) as f64 / p.restore_steps as f64)
             }
             _ => 0.0,
         }
@@ -271,6 +276,7 @@ impl ShiftControl {
                     // while the off-going element lets go, and the on-coming one waits at its
                     // kiss point for the inertia phase the motor leads.
                     self.last_intervention_nm = -x * i.input_torque_nm;
+                    self.last_inertia_nm = 0.0;
                     return ShiftCommand {
                         oncoming_pa: p_kiss,
                         offgoing_pa: (1.0 - x) * p_hold_old,
@@ -378,6 +384,7 @@ impl ShiftControl {
                 }
                 let late = (k - k0) as f64 * STEP_S > p.timeout_factor * t_ip;
                 self.last_intervention_nm = t_int;
+                self.last_inertia_nm = p.intervention_fraction * j * ds_ref;
                 ShiftCommand {
                     // Past the timeout the element is applied fully: the shift must end.
                     oncoming_pa: if late { p_max } else { on(t_c).min(p_max) },

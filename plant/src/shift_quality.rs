@@ -171,6 +171,12 @@ pub struct ShiftSample {
     pub gearbox_slip_j: f64,
     /// Element that limited the gearbox capacity.
     pub limiting_slot: usize,
+    /// Output torque of the gearbox's other path (the other gear's slipping element), N m.
+    pub other_output_torque_nm: f64,
+    /// Heat of the other path's element over the step, J.
+    pub other_slip_j: f64,
+    /// Slot of the other path's element (`MAX_ELEMENTS` when there is none).
+    pub other_slot: usize,
     /// Vehicle acceleration over the step, m/s^2.
     pub accel_mps2: f64,
     /// The command had the Pmax-hold flag.
@@ -259,7 +265,7 @@ impl ShiftRecorder {
             self.jerk_mps3 = 0.0;
             self.primed = true;
         }
-        let t_out = s.ratio * s.input_torque_nm;
+        let t_out = s.ratio * s.input_torque_nm + s.other_output_torque_nm;
         self.output_torque_nm = t_out;
 
         // A new command: close what is open and start a record.
@@ -301,16 +307,21 @@ impl ShiftRecorder {
             });
         }
         let Some(o) = self.open.as_mut() else {
-            self.slip_outside_j += s.gearbox_slip_j;
+            self.slip_outside_j += s.gearbox_slip_j + s.other_slip_j;
             return;
         };
         if o.locked_at.is_none() {
             o.phase_steps[s.phase as usize] += 1;
         }
-        if s.limiting_slot < MAX_ELEMENTS {
-            o.rec.slip_energy_j[s.limiting_slot] += s.gearbox_slip_j;
-        } else {
-            self.slip_outside_j += s.gearbox_slip_j;
+        for (slot, j) in [
+            (s.limiting_slot, s.gearbox_slip_j),
+            (s.other_slot, s.other_slip_j),
+        ] {
+            if slot < MAX_ELEMENTS {
+                o.rec.slip_energy_j[slot] += j;
+            } else {
+                self.slip_outside_j += j;
+            }
         }
         let j = self.jerk_mps3;
         o.rec.peak_jerk_mps3 = o.rec.peak_jerk_mps3.max(j.abs());
@@ -464,6 +475,9 @@ mod tests {
             ratio: 2.0,
             gearbox_slip_j: 1.0,
             limiting_slot: 2,
+            other_output_torque_nm: 0.0,
+            other_slip_j: 0.0,
+            other_slot: MAX_ELEMENTS,
             accel_mps2: 1.0,
             pmax_hold: true,
         }

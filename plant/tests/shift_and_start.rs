@@ -147,3 +147,69 @@ fn isg_cranks_the_engine_and_the_mode_clutch_locks_then_slips_when_overloaded() 
         .expect("mode clutch slip event");
     assert!(ev.time_s >= 6.0, "{ev:?}");
 }
+
+#[test]
+fn in_the_torque_phase_the_on_coming_element_takes_the_output_from_the_old_ratio_to_the_new() {
+    // 1-2 upshift, motor 60 N m, the off-going LR held at line pressure while the on-coming 26
+    // brake's pressure rises slowly: with the 1st-gear path still locked, the slipping 26 brake
+    // passes its capacity to the output at the 2nd-gear ratio, so the car's acceleration falls
+    // from its 1st-gear level through the 2nd-gear level (the torque phase) and below it once
+    // the brake takes more than the input gives (tie-up), all before the inertia phase; the
+    // brake's heat is in the books.
+    let mut b = Bench::new(8.0);
+    let lr = b.gt.element_index("LR").unwrap();
+    let b26 = b.gt.element_index("26").unwrap();
+    let (r1, r2) = (b.gt.gear(1).unwrap().ratio, b.gt.gear(2).unwrap().ratio);
+    let kiss = b.gt.elements[b26].kiss_pressure_pa;
+    let mut accel_first = None;
+    let mut accel_min_in_torque_phase = f64::INFINITY;
+    let mut v_prev = 0.0;
+    let mut slip_before = 0.0;
+    while b.plant.step_index() < b.plant.total_steps() {
+        let t = b.t();
+        let mut c = if t < 3.0 {
+            b.cmd(1, &[])
+        } else {
+            let mut c = b.cmd(2, &[lr]);
+            // 26: stroke at line pressure, then from its kiss point up by 2 bar/s.
+            c.element_pressure_pa[b26] = if t < 3.2 {
+                LINE_PA
+            } else {
+                (kiss + 2.0e5 * (t - 3.3)).clamp(0.0, LINE_PA)
+            };
+            if t > 5.5 {
+                c.element_pressure_pa[lr] = 0.0;
+            }
+            c
+        };
+        c.motor_torque_nm = if t > 0.5 { 60.0 } else { 0.0 };
+        b.plant.step(&c);
+        let s = b.plant.sensors();
+        let a = (s.vehicle_speed_mps - v_prev) / shm_schema::STEP_S;
+        v_prev = s.vehicle_speed_mps;
+        let ph = ShiftPhase::from_u32(s.shift_phase);
+        if (2.8..3.0).contains(&t) {
+            accel_first = Some(a);
+        }
+        if ph == ShiftPhase::Torque {
+            accel_min_in_torque_phase = accel_min_in_torque_phase.min(a);
+        }
+        if (5.4..5.5).contains(&t) {
+            slip_before = b.plant.totals().energy.gearbox_slip_j;
+        }
+    }
+    let a1 = accel_first.expect("accelerating in 1st");
+    assert!(a1 > 0.0);
+    // At the 2nd-gear level the acceleration would be about r2 / r1 of the 1st-gear one (a
+    // little more: less input inertia to speed up); the torque phase goes well below it.
+    assert!(
+        accel_min_in_torque_phase < a1 * r2 / r1,
+        "torque phase: least acceleration {accel_min_in_torque_phase} m/s^2, 1st gear {a1}, \
+         the 2nd-gear level {}",
+        a1 * r2 / r1
+    );
+    assert!(slip_before > 0.0, "the slipping 26 brake's heat is booked");
+    let s = b.plant.sensors();
+    assert_eq!(s.gear, 2, "released LR, the shift ends in 2nd");
+    assert_eq!(b.plant.totals().shifts, 1);
+}

@@ -79,6 +79,11 @@ pub(super) struct Motion {
     pub engine_stop_j: f64,
     /// Kinetic energy of shafts that crept to rest, J.
     pub rest_j: [f64; drivetrain::BODIES],
+    /// Torque the gearbox's other path took from the input, N m (it gave `other_ratio` times
+    /// this to the output).
+    pub other_torque_nm: f64,
+    /// Heat of the other path's slipping element over the step, J.
+    pub other_heat_j: f64,
 }
 
 /// Stage 6: the battery's step.
@@ -210,12 +215,22 @@ impl Plant {
         if cpl.cap_mc <= 0.0 {
             self.chain.locked[MODE_CLUTCH] = false;
         }
+        // The other path's element slips at its capacity in the direction of its slip; within
+        // the slip it could take out in one step (cap dt / J_in) the torque is proportional to
+        // the slip, so that the explicit step cannot drive it past zero.
+        let other_slip = w0[1] - gb.other_ratio * w0[2];
+        let other_nm = if gb.other_capacity_nm > 0.0 {
+            let band = gb.other_capacity_nm * self.dt_s / inertia[1];
+            gb.other_capacity_nm * (other_slip / band).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         let inp = ChainInput {
             inertia_kgm2: inertia,
             torque_nm: [
                 tq.eng.torque_nm + tq.isg.torque_nm,
-                tq.mot.torque_nm - tq.drag,
-                -(tq.t_aero + tq.t_grade),
+                tq.mot.torque_nm - tq.drag - other_nm,
+                gb.other_ratio * other_nm - (tq.t_aero + tq.t_grade),
             ],
             ratio: [1.0, gb.ratio, 1.0],
             capacity_nm: [cpl.cap_mc, gb.capacity_nm, tq.t_roll + tq.t_brake],
@@ -236,11 +251,15 @@ impl Plant {
                 *w = 0.0;
             }
         }
+        let wm = out.mean_speed_rad_s;
+        let other_heat_j = other_nm * (wm[1] - gb.other_ratio * wm[2]) * self.dt_s;
         Motion {
             inertia,
             out,
             engine_stop_j,
             rest_j,
+            other_torque_nm: other_nm,
+            other_heat_j,
         }
     }
 
@@ -296,7 +315,7 @@ impl Plant {
             e.brake_j += ground * brake_share;
             e.rolling_j += ground * (1.0 - brake_share) + rest_j[2];
             e.mode_clutch_slip_j += out.dissipated_j[MODE_CLUTCH];
-            e.gearbox_slip_j += out.dissipated_j[GEARBOX];
+            e.gearbox_slip_j += out.dissipated_j[GEARBOX] + mo.other_heat_j;
             e.battery_chemical_j += bo.chemical_power_w * dt;
             e.battery_loss_j += bo.loss_w * dt;
             e.battery_terminal_j += bo.terminal_power_w * dt;
@@ -346,6 +365,9 @@ impl Plant {
             ratio: gb.ratio,
             gearbox_slip_j: mo.out.dissipated_j[GEARBOX],
             limiting_slot: gb.limiting_slot,
+            other_output_torque_nm: gb.other_ratio * mo.other_torque_nm,
+            other_slip_j: mo.other_heat_j,
+            other_slot: gb.other_slot,
             accel_mps2: (self.vehicle.speed_mps(self.chain.speed_rad_s[2]) - tq.v0) / self.dt_s,
             pmax_hold: c.flags & ControlCommand::FLAG_SHIFT_PMAX_HOLD != 0,
         });
@@ -636,6 +658,8 @@ mod tests {
             out: ChainOutput::default(),
             engine_stop_j: 0.0,
             rest_j: [0.0; drivetrain::BODIES],
+            other_torque_nm: 0.0,
+            other_heat_j: 0.0,
         };
         mo.out.dissipated_j[GROUND] = 8.0;
         let bat = BatteryStep {
@@ -666,6 +690,8 @@ mod tests {
             out: ChainOutput::default(),
             engine_stop_j: 0.0,
             rest_j: [0.0; drivetrain::BODIES],
+            other_torque_nm: 0.0,
+            other_heat_j: 0.0,
         };
         p.chain.locked[GEARBOX] = false;
         for _ in 0..3 {

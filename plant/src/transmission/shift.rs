@@ -5,12 +5,22 @@
 //! - Fill: the on-coming elements fill towards their kiss point; the gearbox still runs at
 //!   ratio r_a with capacity T_cap,a. Ends when every on-coming element is above its kiss
 //!   pressure.
-//! - Torque phase: torque passes from the off-going to the on-coming element(s) at ratio r_a;
-//!   the path's capacity is T_cap,a, falling as the off-going pressure is released. Ends when
-//!   T_cap,a <= T_cap,b (the on-coming path can carry what the off-going one still could).
+//! - Torque phase: torque passes from the off-going to the on-coming element(s): the old path
+//!   stays the coupling at ratio r_a with capacity T_cap,a, falling as the off-going pressure is
+//!   released, while the slipping on-coming element takes its capacity over (the other path,
+//!   below). Ends when the old path breaks loose (the torque left to it exceeds T_cap,a) or has
+//!   no capacity left.
 //! - Inertia phase: the gearbox runs at ratio r_b with the on-coming element slipping at
 //!   capacity T_cap,b, so input speed moves towards r_b w_out. Ends when the slip crosses zero
 //!   and the torque fits (the drivetrain locks the coupling): gear b is engaged.
+//!
+//! The other path. While one gear's path is the coupling, the other gear's element that is
+//! not shared (the on-coming in fill and torque phase, the off-going in the inertia phase)
+//! slips with its own capacity T_cap,o at ratio r_o: it takes T_o = T_cap,o sign(w_in - r_o
+//! w_out) from the input and gives r_o T_o to the output. In a torque phase that moves the
+//! output torque from r_a T_in towards r_b T_in as the on-coming pressure rises (the torque
+//! phase of a planetary AT), and an off-going element released late drags in the inertia
+//! phase (tie-up). Its heat T_o (w_in - r_o w_out) is booked to that element.
 //!
 //! The fill lasts at least the piston stroke time ([`super::dynamics`]). Shifting to 0 opens the gearbox at once (neutral); shifting from neutral fills every element
 //! of the new gear. A new command during a shift restarts it from the gear still engaged.
@@ -47,6 +57,13 @@ pub struct GearboxCoupling {
     pub holding: bool,
     /// Slot of the element that limits the capacity.
     pub limiting_slot: usize,
+    /// The other gear's path (see the module notes): its capacity at the input, N m (0 when
+    /// there is none).
+    pub other_capacity_nm: f64,
+    /// Ratio w_in / w_out of the other path.
+    pub other_ratio: f64,
+    /// Slot of the element that limits the other path.
+    pub other_slot: usize,
 }
 
 impl ShiftState {
@@ -90,28 +107,45 @@ pub fn coupling(t: &Transmission, s: &ShiftState, p: &[f64; MAX_ELEMENTS]) -> Ge
         reflected_inertia_kgm2: s.last_inertia_kgm2,
         holding: false,
         limiting_slot: 0,
+        other_capacity_nm: 0.0,
+        other_ratio: 1.0,
+        other_slot: MAX_ELEMENTS,
     };
-    let with = |g: &GearData, holding: bool| {
+    let with = |g: &GearData, holding: bool, other: Option<&GearData>| {
         let (cap, slot) = t.capacity_nm(g, p);
+        let (other_capacity_nm, other_ratio, other_slot) = match other {
+            Some(o) => {
+                let (c, i) = t.capacity_nm(o, p);
+                (c, o.ratio, i)
+            }
+            None => (0.0, 1.0, MAX_ELEMENTS),
+        };
         GearboxCoupling {
             ratio: g.ratio,
             capacity_nm: cap,
             reflected_inertia_kgm2: g.reflected_inertia_kgm2,
             holding,
             limiting_slot: slot,
+            other_capacity_nm,
+            other_ratio,
+            other_slot,
         }
     };
     match s.phase {
-        ShiftPhase::None | ShiftPhase::Fill => match old {
-            Some(g) => with(g, true),
+        ShiftPhase::None => match old {
+            Some(g) => with(g, true, None),
+            None => neutral,
+        },
+        ShiftPhase::Fill => match old {
+            Some(g) => with(g, true, new),
             None => neutral,
         },
         ShiftPhase::Torque => match old {
-            Some(g) => with(g, false),
+            Some(g) => with(g, false, new),
             None => neutral,
         },
         ShiftPhase::Inertia => match new {
-            Some(g) => with(g, false),
+            Some(g) => with(g, false, old),
             None => neutral,
         },
     }
@@ -165,8 +199,7 @@ pub fn update(
             }
             if s.phase == ShiftPhase::Torque {
                 let cap_old = old.map(|g| t.capacity_nm(g, p).0).unwrap_or(0.0);
-                let cap_new = t.capacity_nm(new, p).0;
-                if cap_old <= cap_new {
+                if !gearbox_locked || cap_old <= 0.0 {
                     s.phase = ShiftPhase::Inertia;
                 }
             } else if s.phase == ShiftPhase::Inertia && gearbox_locked {
