@@ -148,7 +148,7 @@ struct Params {
     glide_soc_on: f64,
     glide_v_max_mps: f64,
     glide_p_max_w: f64,
-    glide_p_enter_w: f64,
+    glide_p_hyst_w: f64,
     isg_max_nm: f64,
     isg_kp: f64,
     isg_ki: f64,
@@ -184,7 +184,6 @@ pub struct Hpcu {
     torque_cmd_nm: f64,
     soc_low_latched: bool,
     gliding: bool,
-    glides: u64,
     mode_changes: u64,
     aborted_starts: u64,
 }
@@ -255,7 +254,7 @@ impl Hpcu {
             glide_soc_on: h.ev_glide_soc_on,
             glide_v_max_mps: h.ev_glide_max_speed_kmh * MPS_PER_KMH,
             glide_p_max_w: h.ev_glide_power_max_kw * W_PER_KW,
-            glide_p_enter_w: (h.ev_glide_power_max_kw - h.pwr_hysteresis_kw) * W_PER_KW,
+            glide_p_hyst_w: h.pwr_hysteresis_kw * W_PER_KW,
             isg_max_nm: m.isg_max_torque_nm,
             isg_kp: m.isg_speed_kp_nm_per_rad_s,
             isg_ki: m.isg_speed_ki_nm_per_rad,
@@ -284,7 +283,6 @@ impl Hpcu {
             torque_cmd_nm: 0.0,
             soc_low_latched: false,
             gliding: false,
-            glides: 0,
             mode_changes: 0,
             aborted_starts: 0,
         })
@@ -293,11 +291,6 @@ impl Hpcu {
     /// Completed EV -> HEV changes (clutch locked).
     pub fn mode_changes(&self) -> u64 {
         self.mode_changes
-    }
-
-    /// EV glides begun (`ev_glide`).
-    pub fn glides(&self) -> u64 {
-        self.glides
     }
 
     /// Engine starts abandoned because the engine did not synchronise in time.
@@ -319,17 +312,16 @@ impl Hpcu {
         let pick = |g: i32| {
             (g >= 1 && (g as usize) <= self.p.gears).then(|| self.p.ratios[(g - 1) as usize])
         };
-        let engaged = pick(s.gear)
-            .or_else(|| pick(gear_cmd))
-            .unwrap_or(self.p.ratios[0]);
-        match pick(gear_cmd) {
-            Some(to) if s.gear != gear_cmd && pick(s.gear).is_some() => {
-                let w_out = s.output_speed_rad_s;
-                if w_out > SPEED_FLOOR_RAD_S && s.input_speed_rad_s.is_finite() {
-                    (s.input_speed_rad_s / w_out).clamp(engaged.min(to), engaged.max(to))
-                } else {
-                    engaged
-                }
+        let from = pick(s.gear);
+        let engaged = from.or_else(|| pick(gear_cmd)).unwrap_or(self.p.ratios[0]);
+        let w_out = s.output_speed_rad_s;
+        match (from, pick(gear_cmd)) {
+            (Some(a), Some(b))
+                if s.gear != gear_cmd
+                    && w_out > SPEED_FLOOR_RAD_S
+                    && s.input_speed_rad_s.is_finite() =>
+            {
+                (s.input_speed_rad_s / w_out).clamp(a.min(b), a.max(b))
             }
             _ => engaged,
         }
@@ -381,25 +373,22 @@ impl Hpcu {
         // EV glide: from ev_glide_soc_on down to soc_target, at light load and within its speed.
         if p.glide {
             let soc_k = s.soc + p.kinetic_soc_per_mps2 * v * v;
-            // Within what the battery and the motor can give now, less the hysteresis to enter.
+            // Within what the battery and the motor can give now; entered below that less the
+            // hysteresis.
             let available_w = (s.battery_max_discharge_w.max(0.0) * p.batt_margin)
                 .min(s.motor_max_torque_nm.max(0.0) * w_in.max(0.0));
             let exit_w = p.glide_p_max_w.min(available_w);
-            let enter_w = p
-                .glide_p_enter_w
-                .min(available_w - (p.glide_p_max_w - p.glide_p_enter_w));
+            let enter_w = exit_w - p.glide_p_hyst_w;
             if self.gliding {
                 self.gliding = !(soc_k <= p.soc_target
                     || required_power_w > exit_w
                     || v > p.glide_v_max_mps
                     || self.soc_low_latched);
-            } else if soc_k >= p.glide_soc_on
-                && required_power_w < enter_w
-                && v <= p.glide_v_max_mps
-                && !self.soc_low_latched
-            {
-                self.gliding = true;
-                self.glides += 1;
+            } else {
+                self.gliding = soc_k >= p.glide_soc_on
+                    && required_power_w < enter_w
+                    && v <= p.glide_v_max_mps
+                    && !self.soc_low_latched;
             }
         }
         let gliding = self.gliding;

@@ -151,8 +151,9 @@ pub struct ShiftControl {
     s0: f64,
     integral_nm: f64,
     last_step: u64,
-    last_intervention_nm: f64,
-    last_inertia_nm: f64,
+    /// The part of the last intervention that returns over `torque_restore_s` after lock-up
+    /// (a lifted input torque; the inertia part ends with the slip), N m.
+    lifted_nm: f64,
     lock: Option<u64>,
 }
 
@@ -219,8 +220,7 @@ impl ShiftControl {
     pub fn restoring_nm(&self, p: &ShiftControlParams, k: u64) -> f64 {
         match self.lock {
             Some(l) if p.restore_steps > 0 && k < l + p.restore_steps => {
-                (self.last_intervention_nm - self.last_inertia_nm)
-                    * (1.0 - (k - l) as f64 / p.restore_steps as f64)
+                self.lifted_nm * (1.0 - (k - l) as f64 / p.restore_steps as f64)
             }
             _ => 0.0,
         }
@@ -275,12 +275,11 @@ impl ShiftControl {
                     // it back: the motor takes the input torque away over the torque phase
                     // while the off-going element lets go, and the on-coming one waits at its
                     // kiss point for the inertia phase the motor leads.
-                    self.last_intervention_nm = -x * i.input_torque_nm;
-                    self.last_inertia_nm = 0.0;
+                    self.lifted_nm = -x * i.input_torque_nm;
                     return ShiftCommand {
                         oncoming_pa: p_kiss,
                         offgoing_pa: (1.0 - x) * p_hold_old,
-                        intervention_nm: self.last_intervention_nm,
+                        intervention_nm: self.lifted_nm,
                     };
                 }
                 ShiftCommand {
@@ -383,8 +382,7 @@ impl ShiftControl {
                     t_c += 0.5 * (1.0 - (pi * x).cos()) * bound;
                 }
                 let late = (k - k0) as f64 * STEP_S > p.timeout_factor * t_ip;
-                self.last_intervention_nm = t_int;
-                self.last_inertia_nm = p.intervention_fraction * j * ds_ref;
+                self.lifted_nm = t_int - p.intervention_fraction * j * ds_ref;
                 ShiftCommand {
                     // Past the timeout the element is applied fully: the shift must end.
                     oncoming_pa: if late { p_max } else { on(t_c).min(p_max) },
