@@ -185,6 +185,9 @@ impl<
         let rx_entry = reader
             .entry::<Rx>(&KEY)
             .map_err(|e| TransportError::Port(format!("entry of '{rx}': {e:?}")))?;
+        // Taken before the writer exists: once it does the peer may write its first value,
+        // which a view taken after it would already count as seen.
+        let seen = RefCell::new(rx_entry.get());
         let writer = tx_board.writer_builder().create().map_err(|e| {
             TransportError::Port(format!(
                 "writer on '{tx}': {e:?} (another {side} of this run is connected?)"
@@ -193,7 +196,6 @@ impl<
         let tx_entry = writer
             .entry::<Tx>(&KEY)
             .map_err(|e| TransportError::Port(format!("entry of '{tx}': {e:?}")))?;
-        let seen = RefCell::new(rx_entry.get());
         Ok(Self {
             tx: tx_entry,
             rx: rx_entry,
