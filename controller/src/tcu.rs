@@ -52,7 +52,7 @@
 use shm_schema::{ControlCommand, PlantState, ShiftPhase, Strategy, MAX_ELEMENTS, STEP_S};
 
 use crate::calibration::{Calibration, CalibrationError};
-use crate::hpcu::HpcuOutput;
+use crate::hpcu::{Coupling, HpcuOutput};
 use crate::pressure_law::LinePressureLaw;
 use crate::shift_control::{ShiftControl, ShiftControlParams, ShiftInputs};
 use crate::shift_schedule::ShiftSchedule;
@@ -87,20 +87,96 @@ pub struct TcuOutput {
 /// Most forward gears the adaptive correction holds.
 pub const ADAPTIVE_GEARS: usize = 10;
 
-/// Slip detection and the learned correction of `optimal-adaptive`.
+/// Slip the speed sensors see outside shifts: the gearbox's |w_in - r_j w_out| (output turning
+/// faster than `min_output_speed_rad_s`) and, when watched, the held mode clutch's |w_e - w_in|;
+/// slip lasting the detect time is an episode, after which the line is held at Pmax.
 #[derive(Debug, Clone)]
-struct Adaptive {
+struct SlipMonitor {
     slip_speed_rad_s: f64,
     detect_steps: u64,
     min_output_speed_rad_s: f64,
     raise_steps: u64,
-    step: f64,
-    max: f64,
     ratios: [f64; ADAPTIVE_GEARS],
-    factor: [[f64; 2]; ADAPTIVE_GEARS],
-    slip_steps: u64,
+    watch_mode_clutch: bool,
+    gear_steps: u64,
+    clutch_steps: u64,
     raise_until: Option<u64>,
     episodes: u64,
+}
+
+impl SlipMonitor {
+    /// `v`: [slip speed, detect time, least output speed, raise hold] in rad/s and s.
+    fn new(v: [f64; 4], gear_ratios: &[f64], watch_mode_clutch: bool) -> Self {
+        let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
+        let mut ratios = [0.0; ADAPTIVE_GEARS];
+        let n = gear_ratios.len().min(ADAPTIVE_GEARS);
+        ratios[..n].copy_from_slice(&gear_ratios[..n]);
+        Self {
+            slip_speed_rad_s: v[0],
+            detect_steps: steps(v[1]).max(1),
+            min_output_speed_rad_s: v[2],
+            raise_steps: steps(v[3]),
+            ratios,
+            watch_mode_clutch,
+            gear_steps: 0,
+            clutch_steps: 0,
+            raise_until: None,
+            episodes: 0,
+        }
+    }
+
+    /// Judges step `k` (`clutch_held`: the mode clutch is to hold the engine to the input);
+    /// true when an episode is detected at this step.
+    #[inline]
+    fn judge(
+        &mut self,
+        k: u64,
+        s: &PlantState,
+        gear: i32,
+        clutch_held: bool,
+        shifting: bool,
+    ) -> bool {
+        let g = gear as usize;
+        let judged = !shifting && s.fault_flags & SENSOR_INVALID == 0;
+        let gear_slip = judged
+            && (1..=ADAPTIVE_GEARS).contains(&g)
+            && s.gear == gear
+            && s.output_speed_rad_s.abs() > self.min_output_speed_rad_s
+            && (s.input_speed_rad_s - self.ratios[g - 1] * s.output_speed_rad_s).abs()
+                > self.slip_speed_rad_s;
+        let clutch_slip = judged
+            && self.watch_mode_clutch
+            && clutch_held
+            && (s.engine_speed_rad_s - s.input_speed_rad_s).abs() > self.slip_speed_rad_s;
+        self.gear_steps = if gear_slip { self.gear_steps + 1 } else { 0 };
+        self.clutch_steps = if clutch_slip {
+            self.clutch_steps + 1
+        } else {
+            0
+        };
+        let detected =
+            self.gear_steps == self.detect_steps || self.clutch_steps == self.detect_steps;
+        if detected {
+            self.episodes += 1;
+            self.raise_until = Some(k + self.raise_steps);
+        }
+        detected
+    }
+
+    /// The line is held at Pmax at step `k`.
+    #[inline]
+    fn raising(&self, k: u64) -> bool {
+        self.raise_until.is_some_and(|u| k < u)
+    }
+}
+
+/// Slip detection and the learned correction of `optimal-adaptive`.
+#[derive(Debug, Clone)]
+struct Adaptive {
+    monitor: SlipMonitor,
+    step: f64,
+    max: f64,
+    factor: [[f64; 2]; ADAPTIVE_GEARS],
     capacity_weight: f64,
     capacity_deadband: f64,
     /// Running estimate of the power-on upshifts' capacity ratio (1: as calibrated).
@@ -125,29 +201,14 @@ impl Adaptive {
         }
     }
 
-    /// Judges step `k`; true while the line must be held at Pmax.
+    /// Judges step `k` (the gearbox only); true while the line must be held at Pmax.
     #[inline]
     fn judge(&mut self, k: u64, s: &PlantState, gear: i32, hev: bool, shifting: bool) -> bool {
-        let g = gear as usize;
-        let valid = s.fault_flags & SENSOR_INVALID == 0;
-        if !shifting && valid && (1..=ADAPTIVE_GEARS).contains(&g) && s.gear == gear {
-            let w_out = s.output_speed_rad_s;
-            let slip = (s.input_speed_rad_s - self.ratios[g - 1] * w_out).abs();
-            if w_out.abs() > self.min_output_speed_rad_s && slip > self.slip_speed_rad_s {
-                self.slip_steps += 1;
-                if self.slip_steps == self.detect_steps {
-                    self.episodes += 1;
-                    self.raise_until = Some(k + self.raise_steps);
-                    let f = &mut self.factor[g - 1][usize::from(hev)];
-                    *f = (*f + self.step).min(self.max);
-                }
-            } else {
-                self.slip_steps = 0;
-            }
-        } else {
-            self.slip_steps = 0;
+        if self.monitor.judge(k, s, gear, false, shifting) {
+            let f = &mut self.factor[gear as usize - 1][usize::from(hev)];
+            *f = (*f + self.step).min(self.max);
         }
-        self.raise_until.is_some_and(|u| k < u)
+        self.monitor.raising(k)
     }
 
     #[inline]
@@ -185,6 +246,7 @@ pub struct Tcu {
     eop_off_ratio: f64,
     eop_margin: f64,
     adaptive: Option<Adaptive>,
+    protection: Option<SlipMonitor>,
     shift_params: Option<ShiftControlParams>,
     shift_control: ShiftControl,
     lock_step: Option<u64>,
@@ -234,22 +296,22 @@ impl Tcu {
                     ),
                 });
             }
-            let mut ratios = [0.0; ADAPTIVE_GEARS];
-            ratios[..n].copy_from_slice(&c.vehicle.gear_ratios);
             let mut factor = [[1.0; 2]; ADAPTIVE_GEARS];
             factor[..a.learned.len()].copy_from_slice(&a.learned);
             Some(Adaptive {
-                slip_speed_rad_s: a.slip_speed_rad_s,
-                detect_steps: steps(a.detect_s).max(1),
-                min_output_speed_rad_s: a.min_output_speed_rad_s,
-                raise_steps: steps(a.raise_hold_s),
+                monitor: SlipMonitor::new(
+                    [
+                        a.slip_speed_rad_s,
+                        a.detect_s,
+                        a.min_output_speed_rad_s,
+                        a.raise_hold_s,
+                    ],
+                    &c.vehicle.gear_ratios,
+                    false,
+                ),
                 step: a.correction_step,
                 max: a.correction_max,
-                ratios,
                 factor,
-                slip_steps: 0,
-                raise_until: None,
-                episodes: 0,
                 capacity_weight: a.capacity_weight,
                 capacity_deadband: a.capacity_deadband,
                 capacity_estimate: 1.0,
@@ -258,8 +320,21 @@ impl Tcu {
         } else {
             None
         };
+        let protection = c.tcu.slip_protection.as_ref().map(|p| {
+            SlipMonitor::new(
+                [
+                    p.slip_speed_rad_s,
+                    p.detect_s,
+                    p.min_output_speed_rad_s,
+                    p.raise_hold_s,
+                ],
+                &c.vehicle.gear_ratios,
+                true,
+            )
+        });
         Ok(Self {
             adaptive,
+            protection,
             shift_params: c
                 .tcu
                 .shift_control
@@ -338,7 +413,7 @@ impl Tcu {
             let rows = (1..=n)
                 .map(|g| [a.factor(g, false), a.factor(g, true)])
                 .collect();
-            (rows, a.episodes)
+            (rows, a.monitor.episodes)
         })
     }
 
@@ -408,6 +483,17 @@ impl Tcu {
                 r
             }
             None => false,
+        };
+        let clutch_held = matches!(
+            h.coupling,
+            Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut
+        );
+        let raise = match &mut self.protection {
+            Some(m) => {
+                m.judge(step, s, self.gear_cmd, clutch_held, shifting);
+                raise || m.raising(step)
+            }
+            None => raise,
         };
 
         // Element pressures: the gear's elements fully applied (the plant caps them at line
@@ -607,17 +693,10 @@ mod tests {
 
     fn adaptive(weight: f64, deadband: f64) -> Adaptive {
         Adaptive {
-            slip_speed_rad_s: 10.0,
-            detect_steps: 20,
-            min_output_speed_rad_s: 2.0,
-            raise_steps: 1000,
+            monitor: SlipMonitor::new([10.0, 0.02, 2.0, 1.0], &[1.0; ADAPTIVE_GEARS], false),
             step: 0.15,
             max: 1.5,
-            ratios: [1.0; ADAPTIVE_GEARS],
             factor: [[1.0; 2]; ADAPTIVE_GEARS],
-            slip_steps: 0,
-            raise_until: None,
-            episodes: 0,
             capacity_weight: weight,
             capacity_deadband: deadband,
             capacity_estimate: 1.0,
@@ -666,5 +745,52 @@ mod tests {
         let mut nan = adaptive(0.2, 0.08);
         nan.learn_capacity(f64::NAN);
         assert_eq!((off.capacity_factor, nan.capacity_estimate), (1.0, 1.0));
+    }
+
+    /// A state in 3rd (ratio 1 in these tests) at `w_out` with input and engine speeds given.
+    fn turning(w_in: f64, w_e: f64) -> PlantState {
+        PlantState {
+            gear: 3,
+            output_speed_rad_s: 100.0,
+            input_speed_rad_s: w_in,
+            engine_speed_rad_s: w_e,
+            ..PlantState::default()
+        }
+    }
+
+    #[test]
+    fn the_slip_protection_raises_on_a_held_mode_clutch_slipping_and_not_on_one_released() {
+        let mut m = SlipMonitor::new([10.0, 0.02, 2.0, 1.0], &[1.0; ADAPTIVE_GEARS], true);
+        // The engine 20 rad/s above the input: while the clutch is released that is no slip.
+        for k in 0..100 {
+            assert!(!m.judge(k, &turning(100.0, 120.0), 3, false, false));
+        }
+        assert!(!m.raising(100));
+        // Held: the 20th step of it is an episode, and Pmax is held for 1 s from there.
+        let first = (100..200)
+            .find(|&k| m.judge(k, &turning(100.0, 120.0), 3, true, false))
+            .expect("an episode");
+        assert_eq!(first, 119);
+        assert!(m.raising(first) && m.raising(first + 999) && !m.raising(first + 1000));
+        assert_eq!(m.episodes, 1);
+        // During a shift, or with a sensor invalid, nothing is judged.
+        let mut quiet = SlipMonitor::new([10.0, 0.02, 2.0, 1.0], &[1.0; ADAPTIVE_GEARS], true);
+        let mut invalid = turning(100.0, 120.0);
+        invalid.fault_flags |= SENSOR_INVALID;
+        for k in 0..100 {
+            quiet.judge(k, &turning(100.0, 120.0), 3, true, true);
+            quiet.judge(k, &invalid, 3, true, false);
+        }
+        assert_eq!(quiet.episodes, 0);
+        // A monitor not watching the mode clutch (the adaptive TCU's) sees only the gearbox.
+        let mut gearbox = SlipMonitor::new([10.0, 0.02, 2.0, 1.0], &[1.0; ADAPTIVE_GEARS], false);
+        for k in 0..100 {
+            gearbox.judge(k, &turning(100.0, 120.0), 3, true, false);
+        }
+        assert_eq!(gearbox.episodes, 0);
+        for k in 0..100 {
+            gearbox.judge(k, &turning(112.0, 112.0), 3, true, false);
+        }
+        assert_eq!(gearbox.episodes, 1);
     }
 }

@@ -57,7 +57,7 @@ pub use mode_change::ModeChangeCal;
 pub use ool::OolCalibration;
 pub use pedal::PedalCal;
 pub use shift_schedule::ShiftScheduleCal;
-pub use tcu::{AdaptiveCal, ShiftControlCal, TcuCal};
+pub use tcu::{AdaptiveCal, ShiftControlCal, SlipProtectionCal, TcuCal};
 pub use vehicle::VehicleCal;
 
 #[cfg(test)]

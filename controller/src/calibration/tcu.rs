@@ -32,6 +32,9 @@ pub struct TcuCal {
     /// The existing law's family and parameter (absent: `pinit_slope` with the derived slope).
     #[serde(default)]
     pub existing_law: ExistingLawCal,
+    /// Slip protection in every strategy; absent: none.
+    #[serde(default)]
+    pub slip_protection: Option<SlipProtectionCal>,
     /// Slip-adaptive line pressure (`optimal-adaptive`); absent: that strategy is refused.
     #[serde(default)]
     pub adaptive: Option<AdaptiveCal>,
@@ -317,6 +320,61 @@ impl ShiftControlCal {
     }
 }
 
+/// `[tcu.slip_protection]`: in every strategy, slip the speed sensors see outside shifts (the
+/// gearbox's |w_in - r_j w_out| and, while the mode clutch is held in HEV, |w_e - w_in|) holds the
+/// line at Pmax for a while; nothing is learned.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SlipProtectionCal {
+    /// A slip speed above this is slip, rad/s.
+    pub slip_speed_rad_s: f64,
+    /// Slip must last this long to count as an episode, s.
+    pub detect_s: f64,
+    /// Below this output speed the gearbox is not judged, rad/s.
+    pub min_output_speed_rad_s: f64,
+    /// Pmax is held this long from a detected episode, s.
+    pub raise_hold_s: f64,
+}
+
+impl SlipProtectionCal {
+    /// Checks every value; `f` names the file.
+    pub fn validate(&self, f: &str) -> Result<(), CalibrationError> {
+        check_slip_monitor(
+            f,
+            "tcu.slip_protection",
+            [
+                self.slip_speed_rad_s,
+                self.detect_s,
+                self.min_output_speed_rad_s,
+                self.raise_hold_s,
+            ],
+        )
+    }
+}
+
+/// The slip monitor's four values, [slip speed, detect time, least output speed, raise hold],
+/// of table `table`.
+fn check_slip_monitor(f: &str, table: &str, v: [f64; 4]) -> Result<(), CalibrationError> {
+    check_positive(
+        f,
+        &format!("{table}.slip_speed_rad_s"),
+        v[0],
+        1000.0,
+        "rad/s",
+    )?;
+    check_positive(f, &format!("{table}.detect_s"), v[1], 1.0, "s")?;
+    check_range(
+        f,
+        &format!("{table}.min_output_speed_rad_s"),
+        v[2],
+        0.0,
+        1000.0,
+        "rad/s",
+    )?;
+    check_positive(f, &format!("{table}.raise_hold_s"), v[3], 10.0, "s")?;
+    Ok(())
+}
+
 /// `[tcu.adaptive]`: slip detection from the input and output speed sensors, and the bounded
 /// correction learned per gear and mode.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -347,23 +405,16 @@ pub struct AdaptiveCal {
 impl AdaptiveCal {
     /// Checks every value; `f` names the file.
     pub fn validate(&self, f: &str, gears: usize) -> Result<(), CalibrationError> {
-        check_positive(
+        check_slip_monitor(
             f,
-            "tcu.adaptive.slip_speed_rad_s",
-            self.slip_speed_rad_s,
-            1000.0,
-            "rad/s",
+            "tcu.adaptive",
+            [
+                self.slip_speed_rad_s,
+                self.detect_s,
+                self.min_output_speed_rad_s,
+                self.raise_hold_s,
+            ],
         )?;
-        check_positive(f, "tcu.adaptive.detect_s", self.detect_s, 1.0, "s")?;
-        check_range(
-            f,
-            "tcu.adaptive.min_output_speed_rad_s",
-            self.min_output_speed_rad_s,
-            0.0,
-            1000.0,
-            "rad/s",
-        )?;
-        check_positive(f, "tcu.adaptive.raise_hold_s", self.raise_hold_s, 10.0, "s")?;
         check_positive(
             f,
             "tcu.adaptive.correction_step",
@@ -471,6 +522,9 @@ impl TcuCal {
         self.shift_schedule.validate(f, gears)?;
         self.lcsv.validate(f)?;
         self.eop.validate(f)?;
+        if let Some(p) = &self.slip_protection {
+            p.validate(f)?;
+        }
         if let Some(a) = &self.adaptive {
             a.validate(f, gears)?;
         }
