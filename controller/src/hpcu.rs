@@ -24,7 +24,7 @@
 //! SOC + k v^2 (k from `kinetic_soc_reserve_at_100_kmh`): the band sits lower by the SOC the
 //! kinetic energy will return in the stop.
 //!
-//! EV glide (`ev_glide`, off in the built-in calibration). Once SOC + k v^2 reaches
+//! EV glide (`ev_glide`, on in the built-in calibration). Once SOC + k v^2 reaches
 //! `ev_glide_soc_on`, the vehicle drives electrically whatever its speed up to
 //! `ev_glide_max_speed_kmh`, while the required power stays below `ev_glide_power_max_kw` and
 //! below what battery and motor can give, until SOC + k v^2 is back at `soc_target`; the engine
@@ -36,14 +36,18 @@
 //! to 0 at low speed; friction brakes take the rest: T_fb = (T_m - T_req) * r_g * r_fd >= 0.
 //!
 //! Mode change (paper section 2.1). The ISG cranks the engine and a PI speed loop on the ISG
-//! brings engine speed to input (motor) speed; after the slip stays within a tolerance the mode
-//! clutch pressure ramps from its kiss point to full; once the clutch is locked at full pressure
+//! brings engine speed to input (motor) speed, with a feedforward of the torque that accelerates
+//! the engine with the input; after the slip stays within a tolerance, and not during a gear
+//! shift (the TCU in turn starts none while the clutch engages), the mode clutch's piston is
+//! filled for its stroke time, its pressure ramps slowly from the kiss point
+//! until the clutch locks (at little torque: the engine is nearly at the input's speed) and then
+//! to full at the engagement ramp; once the clutch is locked at full pressure
 //! the torque blends linearly from motor to engine. While it slips, the clutch passes up to
 //! C_mode (P_cmd - P_kiss) into the input shaft; that bound goes to the TCU so that line pressure
 //! holds it. Leaving HEV blends back, opens the clutch and stops the engine; a restart waits
 //! `restart_delay_s`. Timers count steps from `header.step`, never a clock.
 
-use shm_schema::{HpcuMode, ModeClutchState, PlantState, STEP_S};
+use shm_schema::{HpcuMode, ModeClutchState, PlantState, ShiftPhase, STEP_S};
 
 use crate::calibration::{Calibration, CalibrationError, Lookup1};
 use hil_common::units::{MPS_PER_KMH, PA_PER_BAR, RAD_S_PER_RPM, W_PER_KW};
@@ -156,10 +160,15 @@ struct Params {
     isg_eff: f64,
     isg_kp: f64,
     isg_ki: f64,
+    isg_ff_kgm2: f64,
+    alpha_tau_s: f64,
     sync_tol_rad_s: f64,
     sync_hold_steps: u64,
     crank_timeout_steps: u64,
     clutch_kiss_pa: f64,
+    clutch_fill_pa: f64,
+    clutch_fill_steps: u64,
+    clutch_slip_ramp_pa_s: f64,
     clutch_ramp_pa_s: f64,
     clutch_full_pa: f64,
     clutch_capacity_nm_per_pa: f64,
@@ -181,9 +190,15 @@ pub struct Hpcu {
     phase_start: u64,
     hev_since: u64,
     sync_since: Option<u64>,
+    /// Engaging: the step count into the phase and the pressure command at which the clutch
+    /// first locked.
+    engage_lock: Option<(u64, f64)>,
     blend: f64,
     blend_from: f64,
     isg_integral: f64,
+    /// Input speed of the last step, rad/s, and the filtered input acceleration, rad/s^2.
+    w_in_prev: Option<f64>,
+    alpha_in: f64,
     last_step: Option<u64>,
     torque_cmd_nm: f64,
     soc_low_latched: bool,
@@ -263,10 +278,15 @@ impl Hpcu {
             isg_eff: m.isg_efficiency,
             isg_kp: m.isg_speed_kp_nm_per_rad_s,
             isg_ki: m.isg_speed_ki_nm_per_rad,
+            isg_ff_kgm2: m.isg_inertia_feedforward_kgm2,
+            alpha_tau_s: m.input_accel_filter_s,
             sync_tol_rad_s: m.sync_tolerance_rpm * RAD_S_PER_RPM,
             sync_hold_steps: steps(m.sync_hold_s),
             crank_timeout_steps: steps(m.crank_timeout_s),
             clutch_kiss_pa: m.mode_clutch_kiss_bar * PA_PER_BAR,
+            clutch_fill_pa: m.mode_clutch_fill_bar * PA_PER_BAR,
+            clutch_fill_steps: steps(m.mode_clutch_fill_s),
+            clutch_slip_ramp_pa_s: m.mode_clutch_slip_ramp_bar_per_s * PA_PER_BAR,
             clutch_ramp_pa_s: m.mode_clutch_ramp_bar_per_s * PA_PER_BAR,
             clutch_full_pa: cal.line_pressure.p_max_pa(),
             clutch_capacity_nm_per_pa: m.mode_clutch_capacity_nm_per_bar * 1e-5,
@@ -281,9 +301,12 @@ impl Hpcu {
             phase_start: 0,
             hev_since: 0,
             sync_since: None,
+            engage_lock: None,
             blend: 0.0,
             blend_from: 0.0,
             isg_integral: 0.0,
+            w_in_prev: None,
+            alpha_in: 0.0,
             last_step: None,
             torque_cmd_nm: 0.0,
             soc_low_latched: false,
@@ -335,6 +358,26 @@ impl Hpcu {
     fn enter(&mut self, c: Coupling, step: u64) {
         self.coupling = c;
         self.phase_start = step;
+        self.engage_lock = None;
+    }
+
+    /// Mode clutch pressure command `elapsed` steps into the engagement: the piston's fill at
+    /// `mode_clutch_fill_bar` for its stroke time, then from the kiss point at the slip ramp
+    /// until the clutch locks, then from the pressure it locked at to full at the engagement
+    /// ramp.
+    fn engaging_pa(&self, elapsed: u64) -> f64 {
+        let p = &self.p;
+        if elapsed < p.clutch_fill_steps {
+            return p.clutch_fill_pa.min(p.clutch_full_pa);
+        }
+        let pa = match self.engage_lock {
+            None => {
+                p.clutch_kiss_pa
+                    + p.clutch_slip_ramp_pa_s * (elapsed - p.clutch_fill_steps) as f64 * STEP_S
+            }
+            Some((k, pa)) => pa + p.clutch_ramp_pa_s * elapsed.saturating_sub(k) as f64 * STEP_S,
+        };
+        pa.min(p.clutch_full_pa)
     }
 
     /// One update. `gear_cmd` is the TCU's gear command of the previous step. Never allocates.
@@ -350,6 +393,13 @@ impl Hpcu {
         let v = s.vehicle_speed_mps.max(0.0);
         let w_in = s.input_speed_rad_s;
         let w_e = s.engine_speed_rad_s;
+        if w_in.is_finite() {
+            if let Some(prev) = self.w_in_prev {
+                let a = dt / (p.alpha_tau_s + dt);
+                self.alpha_in += a * ((w_in - prev) / dt - self.alpha_in);
+            }
+            self.w_in_prev = Some(w_in);
+        }
         let r_total = self.ratio(s, gear_cmd) * p.final_drive;
         let accel = s.accel_pedal.clamp(0.0, 1.0);
         let brake = s.brake_pedal.clamp(0.0, 1.0);
@@ -433,7 +483,12 @@ impl Hpcu {
                     self.enter(Coupling::Releasing, step);
                 } else if (w_in - w_e).abs() < p.sync_tol_rad_s {
                     let since = *self.sync_since.get_or_insert(step);
-                    if step - since >= p.sync_hold_steps {
+                    // Not in a gear shift: the engine, held at the input's speed by the ISG,
+                    // couples once the shift has locked (its inertia phase would otherwise
+                    // drag it through the slipping mode clutch).
+                    let shifting = s.gear != gear_cmd
+                        || ShiftPhase::from_u32(s.shift_phase) != ShiftPhase::None;
+                    if step - since >= p.sync_hold_steps && !shifting {
                         self.enter(Coupling::Engaging, step);
                         self.hev_since = step;
                     }
@@ -442,12 +497,15 @@ impl Hpcu {
                 }
             }
             Coupling::Engaging => {
-                let ramp_pa = p.clutch_kiss_pa + p.clutch_ramp_pa_s * elapsed as f64 * STEP_S;
+                let locked =
+                    ModeClutchState::from_u32(s.mode_clutch_state) == ModeClutchState::Locked;
+                if locked && self.engage_lock.is_none() && elapsed >= p.clutch_fill_steps {
+                    self.engage_lock = Some((elapsed, self.engaging_pa(elapsed)));
+                }
+                let p = &self.p;
                 if !want_engine {
                     self.enter(Coupling::Releasing, step);
-                } else if ramp_pa >= p.clutch_full_pa
-                    && ModeClutchState::from_u32(s.mode_clutch_state) == ModeClutchState::Locked
-                {
+                } else if locked && self.engaging_pa(elapsed) >= p.clutch_full_pa {
                     self.enter(Coupling::BlendIn, step);
                     self.mode_changes += 1;
                     self.blend = 0.0;
@@ -484,27 +542,33 @@ impl Hpcu {
         }
         let elapsed = step.saturating_sub(self.phase_start);
 
-        // ISG speed loop during the start, clutch pressure per phase.
+        // ISG speed loop during the start, clutch pressure per phase. The ISG also gives the
+        // torque that accelerates the engine with the input (J_e dw_in/dt, feedforward), so that
+        // the engine runs at the input's speed, not behind or past it, when the plates touch;
+        // once locked the clutch holds the engine to the input and the ISG keeps only that
+        // feedforward, faded out over the blend-in as the engine takes over.
         let mut isg = 0.0;
-        let (kiss_pa, ramp_pa_s, full_pa) = (
-            self.p.clutch_kiss_pa,
-            self.p.clutch_ramp_pa_s,
-            self.p.clutch_full_pa,
-        );
+        let full_pa = self.p.clutch_full_pa;
+        let ff = (self.p.isg_ff_kgm2 * self.alpha_in).clamp(-self.p.isg_max_nm, self.p.isg_max_nm);
         let clutch_pa = match self.coupling {
             Coupling::Open | Coupling::Releasing => 0.0,
             Coupling::Starting => {
-                isg = self.isg_speed_loop(w_in - w_e, dt);
+                isg = self.isg_speed_loop(w_in - w_e, dt, ff);
                 0.0
             }
             Coupling::Engaging => {
-                // Once locked the clutch holds the engine to the input; the ISG stops pushing.
-                if ModeClutchState::from_u32(s.mode_clutch_state) != ModeClutchState::Locked {
-                    isg = self.isg_speed_loop(w_in - w_e, dt);
-                }
-                (kiss_pa + ramp_pa_s * elapsed as f64 * STEP_S).min(full_pa)
+                isg = if ModeClutchState::from_u32(s.mode_clutch_state) != ModeClutchState::Locked {
+                    self.isg_speed_loop(w_in - w_e, dt, ff)
+                } else {
+                    ff
+                };
+                self.engaging_pa(elapsed)
             }
-            Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => full_pa,
+            Coupling::BlendIn => {
+                isg = (1.0 - self.blend) * ff;
+                full_pa
+            }
+            Coupling::Coupled | Coupling::BlendOut => full_pa,
         };
         let p = &self.p;
         // The ISG's crank power comes out of the battery budget the motor is held to.
@@ -559,11 +623,14 @@ impl Hpcu {
             Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut => EngineRequest::Run,
         };
         let slipping = ModeClutchState::from_u32(s.mode_clutch_state) != ModeClutchState::Locked;
-        let clutch_slip_torque_bound_nm = if self.coupling == Coupling::Engaging && slipping {
-            self.p.clutch_capacity_nm_per_pa * (clutch_pa - self.p.clutch_kiss_pa).max(0.0)
-        } else {
-            0.0
-        };
+        // While the piston fills the plates do not touch: nothing passes.
+        let filling = self.coupling == Coupling::Engaging && elapsed < self.p.clutch_fill_steps;
+        let clutch_slip_torque_bound_nm =
+            if self.coupling == Coupling::Engaging && slipping && !filling {
+                self.p.clutch_capacity_nm_per_pa * (clutch_pa - self.p.clutch_kiss_pa).max(0.0)
+            } else {
+                0.0
+            };
         let clutch_engaged = matches!(
             self.coupling,
             Coupling::Engaging | Coupling::BlendIn | Coupling::Coupled | Coupling::BlendOut
@@ -634,11 +701,12 @@ impl Hpcu {
         }
     }
 
-    fn isg_speed_loop(&mut self, err_rad_s: f64, dt: f64) -> f64 {
+    fn isg_speed_loop(&mut self, err_rad_s: f64, dt: f64, feedforward_nm: f64) -> f64 {
         let p = &self.p;
-        let u = p.isg_kp * err_rad_s + self.isg_integral;
-        if u.abs() < p.isg_max_nm {
-            // Integrate only while unsaturated (anti-windup).
+        let u = p.isg_kp * err_rad_s + self.isg_integral + feedforward_nm;
+        if u.abs() < p.isg_max_nm && err_rad_s.abs() < p.sync_tol_rad_s {
+            // Integrate only while unsaturated and near synchronism (anti-windup: the crank
+            // from rest would otherwise wind it up and push the engine past the input).
             self.isg_integral += p.isg_ki * err_rad_s * dt;
         }
         u.clamp(-p.isg_max_nm, p.isg_max_nm)

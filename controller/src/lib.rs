@@ -644,17 +644,29 @@ mod tests {
             w_e += cmd.isg_torque_nm / 0.17 * 1e-3;
             if cmd.mode_clutch_pressure_pa > 0.0 {
                 ramp.push(cmd.mode_clutch_pressure_pa);
-                locked_at.get_or_insert(k + 100);
+                locked_at.get_or_insert(k + 300);
                 assert_eq!(HpcuMode::from_u32(cmd.hpcu_mode), HpcuMode::Hev);
             }
         }
         assert!(saw_crank, "ISG cranks");
-        assert!(ramp.len() > 100, "clutch engaged");
-        assert!(ramp.windows(2).all(|w| w[1] >= w[0]), "pressure ramps up");
+        assert!(ramp.len() > 400, "clutch engaged");
+        // The piston's fill at the regulator floor for its stroke time (controller.toml:
+        // 4.0 bar, 0.136 s), then from the kiss point (1.139 bar) at the slip ramp (5 bar/s)
+        // until the clutch locks (300 steps after the first command), then at 30 bar/s.
         assert!(
-            ramp[0] < 0.2 * ramp[ramp.len() - 1],
-            "ramp starts near the kiss point"
+            ramp[..136].iter().all(|&p| p == 4.0e5),
+            "{:?}",
+            &ramp[..140]
         );
+        let after = &ramp[136..];
+        assert!(after.windows(2).all(|w| w[1] >= w[0]), "pressure ramps up");
+        assert!(
+            (after[0] - 1.139e5).abs() < 1.0,
+            "ramp starts at the kiss point"
+        );
+        let per_step = |i: usize| after[i + 1] - after[i];
+        assert!((per_step(50) - 500.0).abs() < 1e-6, "{}", per_step(50));
+        assert!((per_step(200) - 3000.0).abs() < 1e-6, "{}", per_step(200));
         assert_eq!(c.counters().mode_changes, 1);
     }
 

@@ -437,7 +437,9 @@ impl Tcu {
         let since_shift = self
             .shift_start
             .map_or(u64::MAX, |k| step.saturating_sub(k));
-        if !shifting && since_shift >= self.min_shift_steps {
+        // No shift starts while the mode clutch engages (the HPCU waits for a shift likewise).
+        let engaging = h.coupling == Coupling::Engaging;
+        if !shifting && !engaging && since_shift >= self.min_shift_steps {
             let want = self.schedule.desired(self.gear_cmd, v / MPS_PER_KMH, accel);
             if want != self.gear_cmd && (1..=self.gears).contains(&want) {
                 if want > self.gear_cmd {

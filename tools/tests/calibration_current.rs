@@ -116,3 +116,28 @@ fn the_fast_fill_times_are_each_elements_piston_stroke_at_the_fast_fill_pressure
         );
     }
 }
+
+#[test]
+fn the_mode_clutch_fill_time_is_its_piston_stroke_at_the_fill_pressure() {
+    let cfg = plant::PlantConfig::builtin().expect("plant config");
+    let train = plant::transmission::GearTrain::solve(&cfg.gear_train).expect("solves");
+    let cal = controller::Calibration::builtin().expect("calibration");
+    let m = &cal.controller.mode_change;
+    let fill = cfg.plant.mode_clutch.piston_fill.for_element(
+        &train.mode_clutch,
+        cfg.hydraulics.atf.density_kg_m3,
+        shm_schema::STEP_S,
+    );
+    let t = fill.stroke_time_s(m.mode_clutch_fill_bar * 1.0e5);
+    assert!(
+        (t - m.mode_clutch_fill_s).abs() <= 0.5e-3 + 1e-12,
+        "controller.toml mode_clutch_fill_s {} s, the mode clutch's piston strokes in {t:.4} s at {} bar",
+        m.mode_clutch_fill_s,
+        m.mode_clutch_fill_bar
+    );
+    // The fill pressure is the regulator's floor: the line gives it whenever a pump runs.
+    assert_eq!(
+        m.mode_clutch_fill_bar * 1.0e5,
+        cal.line_pressure.p_init_pa()
+    );
+}

@@ -964,3 +964,89 @@ fn static_above_kinetic_friction_shows_at_lock_up_and_the_shift_control_still_re
         );
     }
 }
+
+/// Largest |jerk| from 0.3 s before to 0.1 s after each lock-up of the mode clutch in HEV (an
+/// engine coupled), with the time of the lock-up, from the full-rate trace in `dir`.
+fn engagement_jerks(dir: &Path) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    let mut lines = text.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| h.iter().position(|c| *c == n).unwrap();
+    let (t, mode, state, jerk) = (
+        col("time_s"),
+        col("mode"),
+        col("mode_clutch_state"),
+        col("jerk_mps3"),
+    );
+    let rows: Vec<(f64, bool, bool, f64)> = lines
+        .map(|l| {
+            let r: Vec<&str> = l.split(',').collect();
+            (
+                r[t].parse().unwrap(),
+                r[mode] == "HEV",
+                r[state] == "2",
+                r[jerk].parse().unwrap(),
+            )
+        })
+        .collect();
+    rows.windows(2)
+        .filter(|w| !w[0].2 && w[1].2 && w[1].1)
+        .map(|w| {
+            let lock = w[1].0;
+            let peak = rows
+                .iter()
+                .filter(|r| r.0 >= lock - 0.3 && r.0 <= lock + 0.1)
+                .map(|r| r.3.abs())
+                .fold(0.0, f64::max);
+            (lock, peak)
+        })
+        .collect()
+}
+
+/// The engine coupled by the mode clutch: the piston filled for its stroke time, then a slow
+/// ramp from the kiss point, with the ISG keeping the engine at the input's speed as it
+/// accelerates (J dw_in/dt), locks it at little torque. Against the same first 400 s of FTP-72
+/// with none of the three (no fill time, the 30 bar/s ramp from the kiss point, no
+/// feedforward): every engagement at or under 10 m/s^3, the worst under half the worst without
+/// them, and all together under half. (Measured when written, the 13 engagements: 1.5-6.9 m/s^3 built in,
+/// 6.2-31.5 m/s^3 without the three, 25-52 m/s^3 in 1st before this engagement, whose ISG
+/// integrator also wound up during the crank.)
+#[test]
+fn the_mode_clutch_fills_then_locks_the_synchronised_engine_at_little_torque() {
+    let root = scratch("engagement");
+    let old = calibration_with_all(
+        &root,
+        "no-fill",
+        &[
+            ("mode_clutch_fill_s = 0.136", "mode_clutch_fill_s = 0.0"),
+            (
+                "mode_clutch_slip_ramp_bar_per_s = 5.0",
+                "mode_clutch_slip_ramp_bar_per_s = 30.0",
+            ),
+            (
+                "isg_inertia_feedforward_kgm2 = 0.172",
+                "isg_inertia_feedforward_kgm2 = 0.0",
+            ),
+        ],
+    );
+    let slice = ["--duration", "400"];
+    let ftp = Path::new("ftp72");
+    let with = engagement_jerks(&run_dir(&root, ftp, "built-in", "1", &slice));
+    let mut args = slice.to_vec();
+    args.extend(["--calibration", old.to_str().unwrap()]);
+    let without = engagement_jerks(&run_dir(&root, ftp, "no-fill", "1", &args));
+    assert!(with.len() >= 5, "{with:?}");
+    assert_eq!(with.len(), without.len(), "{with:?} {without:?}");
+    let worst = with.iter().map(|e| e.1).fold(0.0, f64::max);
+    assert!(worst <= 10.0, "built in: {with:?}");
+    let worst_without = without.iter().map(|e| e.1).fold(0.0, f64::max);
+    assert!(worst_without > 2.0 * worst, "{without:?}");
+    let (sum_with, sum_without): (f64, f64) = (
+        with.iter().map(|e| e.1).sum(),
+        without.iter().map(|e| e.1).sum(),
+    );
+    assert!(
+        sum_with < 0.5 * sum_without,
+        "without the fill, slow ramp and feedforward: {without:?}, built in {with:?}"
+    );
+}

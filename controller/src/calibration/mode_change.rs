@@ -2,8 +2,10 @@
 //!
 //! Crank: the ISG spins the engine up and a PI speed controller matches it to the transmission
 //! input speed. Engage: once the slip stays below the tolerance for the hold time, the mode
-//! clutch pressure ramps from its kiss point, `P(t) = Pkiss + r t`, so that the clutch carries
-//! `T = C_mode (P - Pkiss)` (C_mode in N m per bar). Blend: engine torque takes over from the
+//! clutch's piston is filled (`mode_clutch_fill_bar` for its stroke time `mode_clutch_fill_s`),
+//! then the pressure ramps from its kiss point at the slip ramp, `P(t) = Pkiss + r_s t`, so that
+//! the clutch carries `T = C_mode (P - Pkiss)` (C_mode in N m per bar) and locks at little torque,
+//! and from the pressure it locked at to full at `mode_clutch_ramp_bar_per_s`. Blend: engine torque takes over from the
 //! motor. The kiss point and C_mode follow from the gear train's `[mode_clutch]` table and come
 //! from the derived file that `hil map` writes.
 
@@ -23,6 +25,12 @@ pub struct ModeChangeCal {
     pub isg_speed_kp_nm_per_rad_s: f64,
     /// ISG speed-matching integral gain, N m per rad.
     pub isg_speed_ki_nm_per_rad: f64,
+    /// Inertia the ISG accelerates with the input (engine and ISG at the crank), kg m^2: its
+    /// feedforward J dw_in/dt.
+    pub isg_inertia_feedforward_kgm2: f64,
+    /// Time constant of the input acceleration estimate (the input speed sensor's change per
+    /// step, low-passed), s.
+    pub input_accel_filter_s: f64,
     /// Slip below which the mode clutch may engage, rpm.
     pub sync_tolerance_rpm: f64,
     /// Time the slip must stay within tolerance, s.
@@ -37,7 +45,13 @@ pub struct ModeChangeCal {
     /// From `derived.toml` (refused in `controller.toml`).
     #[serde(skip_deserializing)]
     pub mode_clutch_capacity_nm_per_bar: f64,
-    /// Engagement ramp rate, bar/s.
+    /// Fill pressure command while the piston strokes, bar.
+    pub mode_clutch_fill_bar: f64,
+    /// Fill time: the piston's stroke at `mode_clutch_fill_bar`, s.
+    pub mode_clutch_fill_s: f64,
+    /// Ramp rate from the kiss point while the clutch slips, bar/s.
+    pub mode_clutch_slip_ramp_bar_per_s: f64,
+    /// Ramp rate from the pressure the clutch locked at to full, bar/s.
     pub mode_clutch_ramp_bar_per_s: f64,
     /// Motor-to-engine torque blend time, s.
     pub blend_in_s: f64,
@@ -83,6 +97,21 @@ impl ModeChangeCal {
             10000.0,
             "N m per rad",
         )?;
+        check_range(
+            f,
+            "mode_change.isg_inertia_feedforward_kgm2",
+            m.isg_inertia_feedforward_kgm2,
+            0.0,
+            10.0,
+            "kg m^2",
+        )?;
+        check_positive(
+            f,
+            "mode_change.input_accel_filter_s",
+            m.input_accel_filter_s,
+            1.0,
+            "s",
+        )?;
         check_positive(
             f,
             "mode_change.sync_tolerance_rpm",
@@ -99,6 +128,28 @@ impl ModeChangeCal {
             "s",
         )?;
         validate_mode_clutch(m.mode_clutch_kiss_bar, m.mode_clutch_capacity_nm_per_bar, f)?;
+        check_positive(
+            f,
+            "mode_change.mode_clutch_fill_bar",
+            m.mode_clutch_fill_bar,
+            100.0,
+            "bar",
+        )?;
+        check_range(
+            f,
+            "mode_change.mode_clutch_fill_s",
+            m.mode_clutch_fill_s,
+            0.0,
+            2.0,
+            "s",
+        )?;
+        check_positive(
+            f,
+            "mode_change.mode_clutch_slip_ramp_bar_per_s",
+            m.mode_clutch_slip_ramp_bar_per_s,
+            10000.0,
+            "bar/s",
+        )?;
         check_positive(
             f,
             "mode_change.mode_clutch_ramp_bar_per_s",
