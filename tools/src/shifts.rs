@@ -7,6 +7,11 @@
 //! paper's Figure 15 zooms on region Q: speeds, element and line pressures, torques and jerk,
 //! from `--before-s` ahead of the shift's start to `--after-s` after its lock-up. The trace is
 //! read as a stream and only the window is kept, so a full 1 kHz FTP-72 trace is fine.
+//!
+//! With a trace it also tabulates the engine engagements (the mode change, a shift of its own
+//! in this car): each lock-up of the mode clutch in HEV, the largest |jerk| from
+//! [`ENGAGEMENT_BEFORE_S`] before to [`ENGAGEMENT_AFTER_S`] after it, and the time from the
+//! HPCU's HEV flag (the engagement's start) to the lock-up.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -94,6 +99,11 @@ pub fn main(a: Args) -> Result<ExitCode> {
         None => default_shift(&s.shift_records),
     };
     let trace = dir.join("trace.csv");
+    if s.trace_decimation >= 1 && trace.is_file() {
+        let e = engagements(&trace)?;
+        println!();
+        print!("{}", engagement_table(&e, s.trace_decimation));
+    }
     if s.trace_decimation == 0 || !trace.is_file() {
         return Err(BadInput(format!(
             "hil shifts: {} not found (the run kept no trace): rerun with --trace-decimation 1 \
@@ -120,6 +130,136 @@ pub fn main(a: Args) -> Result<ExitCode> {
         svg.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Window of an engagement's peak jerk before its lock-up, s.
+pub const ENGAGEMENT_BEFORE_S: f64 = 0.3;
+/// Window of an engagement's peak jerk after its lock-up, s.
+pub const ENGAGEMENT_AFTER_S: f64 = 0.1;
+
+/// One engine engagement found in a trace.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Engagement {
+    /// Time of the lock-up, s.
+    pub lock_s: f64,
+    /// Gear at the lock-up.
+    pub gear: i64,
+    /// From the HEV flag (the engagement's start) to the lock-up, s.
+    pub engage_s: f64,
+    /// Largest |jerk| around the lock-up, m/s^3.
+    pub peak_jerk_mps3: f64,
+}
+
+/// The engine engagements of `trace` (streamed: four columns of every row are kept).
+pub fn engagements(trace: &Path) -> Result<Vec<Engagement>> {
+    let file = trace.display().to_string();
+    let f = std::fs::File::open(trace).with_context(|| format!("opening trace {file}"))?;
+    let mut lines = BufReader::new(f).lines();
+    let header = lines
+        .next()
+        .with_context(|| format!("{file}: empty trace, no header row"))??;
+    let names: Vec<&str> = header.trim_end().split(',').collect();
+    let col = |c: &str| {
+        names.iter().position(|n| *n == c).ok_or_else(|| {
+            BadInput(format!(
+                "{file}: no column '{c}' (a trace from before the shift figures; rerun the cycle)"
+            ))
+        })
+    };
+    let (ct, cg, cm, cs, cj) = (
+        col("time_s")?,
+        col("gear")?,
+        col("mode")?,
+        col("mode_clutch_state")?,
+        col("jerk_mps3")?,
+    );
+    // (time, gear, HEV, locked, |jerk|)
+    let mut rows: Vec<(f64, i64, bool, bool, f64)> = Vec::new();
+    for (n, line) in lines.enumerate() {
+        let line = line.with_context(|| format!("{file}: reading row {}", n + 2))?;
+        let fields: Vec<&str> = line.trim_end().split(',').collect();
+        let get = |i: usize| -> Result<&str> {
+            fields
+                .get(i)
+                .copied()
+                .with_context(|| format!("{file}: row {}: too few fields", n + 2))
+        };
+        let num = |i: usize| -> Result<f64> {
+            let f = get(i)?;
+            f.parse::<f64>().with_context(|| {
+                format!(
+                    "{file}: row {}, column '{}': '{f}' is not a number",
+                    n + 2,
+                    names[i]
+                )
+            })
+        };
+        rows.push((
+            num(ct)?,
+            num(cg)? as i64,
+            get(cm)? == "HEV",
+            num(cs)? == f64::from(shm_schema::ModeClutchState::Locked as u32),
+            num(cj)?.abs(),
+        ));
+    }
+    let mut out = Vec::new();
+    let mut hev_since = None;
+    for i in 0..rows.len() {
+        let (t, gear, hev, locked, _) = rows[i];
+        if !hev {
+            hev_since = None;
+            continue;
+        }
+        let start = *hev_since.get_or_insert(t);
+        if i > 0 && locked && !rows[i - 1].3 && rows[i - 1].2 {
+            let peak = rows
+                .iter()
+                .skip_while(|r| r.0 < t - ENGAGEMENT_BEFORE_S)
+                .take_while(|r| r.0 <= t + ENGAGEMENT_AFTER_S)
+                .map(|r| r.4)
+                .fold(0.0, f64::max);
+            out.push(Engagement {
+                lock_s: t,
+                gear,
+                engage_s: t - start,
+                peak_jerk_mps3: peak,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The engagements' summary: count, peak jerk median and max, how many over 10 m/s^3, and
+/// the engagement time's median; `decimation` the trace's (the peak is of the rows kept).
+pub fn engagement_table(e: &[Engagement], decimation: u64) -> String {
+    let median = |mut v: Vec<f64>| -> f64 {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let jerks: Vec<f64> = e.iter().map(|x| x.peak_jerk_mps3).collect();
+    let max = jerks.iter().copied().fold(0.0, f64::max);
+    let over = jerks.iter().filter(|&&j| j > 10.0).count();
+    let mut s = format!(
+        "engine engagements (mode clutch lock-ups in HEV; |jerk| from {ENGAGEMENT_BEFORE_S} s before to \
+         {ENGAGEMENT_AFTER_S} s after{}):\n",
+        if decimation > 1 {
+            format!(", of every {decimation}th step: rerun with --trace-decimation 1 for the peaks")
+        } else {
+            String::new()
+        }
+    );
+    s.push_str(&format!(
+        "  n {}  jerk_pk median {:.2} max {:.2} m/s^3  over 10 m/s^3: {}  engage-to-lock median {:.0} ms\n",
+        e.len(),
+        median(jerks.clone()),
+        max,
+        over,
+        1000.0 * median(e.iter().map(|x| x.engage_s).collect())
+    ));
+    s
 }
 
 /// The power-on upshift with the median inertia phase, else shift 0.

@@ -822,6 +822,13 @@ fn hil_shifts_prints_the_table_and_draws_a_shift_from_a_full_rate_trace() {
         text.contains("power_on_upshift") && text.contains("on-up"),
         "{text}"
     );
+    // The launch couples the engine once, without a jolt (see the engagement test below).
+    assert!(
+        text.contains("engine engagements")
+            && text.contains("n 1 ")
+            && text.contains("over 10 m/s^3: 0"),
+        "{text}"
+    );
     let drawn = std::fs::read_to_string(&svg).unwrap();
     assert!(drawn.contains("<svg") && drawn.contains("shift 1"), "svg");
     let out = hil(&["shifts", out_dir.to_str().unwrap(), "--shift", "99"]);
@@ -965,41 +972,14 @@ fn static_above_kinetic_friction_shows_at_lock_up_and_the_shift_control_still_re
     }
 }
 
-/// Largest |jerk| from 0.3 s before to 0.1 s after each lock-up of the mode clutch in HEV (an
-/// engine coupled), with the time of the lock-up, from the full-rate trace in `dir`.
+/// Each engine engagement's lock-up time and peak |jerk| (`hil shifts`' reading: from 0.3 s
+/// before to 0.1 s after the lock-up of the mode clutch in HEV), from the full-rate trace in
+/// `dir`.
 fn engagement_jerks(dir: &Path) -> Vec<(f64, f64)> {
-    let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
-    let mut lines = text.lines();
-    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| h.iter().position(|c| *c == n).unwrap();
-    let (t, mode, state, jerk) = (
-        col("time_s"),
-        col("mode"),
-        col("mode_clutch_state"),
-        col("jerk_mps3"),
-    );
-    let rows: Vec<(f64, bool, bool, f64)> = lines
-        .map(|l| {
-            let r: Vec<&str> = l.split(',').collect();
-            (
-                r[t].parse().unwrap(),
-                r[mode] == "HEV",
-                r[state] == "2",
-                r[jerk].parse().unwrap(),
-            )
-        })
-        .collect();
-    rows.windows(2)
-        .filter(|w| !w[0].2 && w[1].2 && w[1].1)
-        .map(|w| {
-            let lock = w[1].0;
-            let peak = rows
-                .iter()
-                .filter(|r| r.0 >= lock - 0.3 && r.0 <= lock + 0.1)
-                .map(|r| r.3.abs())
-                .fold(0.0, f64::max);
-            (lock, peak)
-        })
+    hil_tools::shifts::engagements(&dir.join("trace.csv"))
+        .unwrap()
+        .iter()
+        .map(|e| (e.lock_s, e.peak_jerk_mps3))
         .collect()
 }
 
