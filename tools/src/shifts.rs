@@ -152,20 +152,8 @@ pub struct Engagement {
 
 /// The engine engagements of `trace` (streamed: four columns of every row are kept).
 pub fn engagements(trace: &Path) -> Result<Vec<Engagement>> {
-    let file = trace.display().to_string();
-    let f = std::fs::File::open(trace).with_context(|| format!("opening trace {file}"))?;
-    let mut lines = BufReader::new(f).lines();
-    let header = lines
-        .next()
-        .with_context(|| format!("{file}: empty trace, no header row"))??;
-    let names: Vec<&str> = header.trim_end().split(',').collect();
-    let col = |c: &str| {
-        names.iter().position(|n| *n == c).ok_or_else(|| {
-            BadInput(format!(
-                "{file}: no column '{c}' (a trace from before the shift figures; rerun the cycle)"
-            ))
-        })
-    };
+    let (file, names, lines) = open_trace(trace)?;
+    let col = |c: &str| column(&file, &names, c);
     let (ct, cg, cm, cs, cj) = (
         col("time_s")?,
         col("gear")?,
@@ -403,22 +391,39 @@ const COLUMNS: [&str; 11] = [
     "jerk_mps3",
 ];
 
-/// Reads the rows of `trace` with time in `window` (streamed; only those rows are kept).
-fn read_window(trace: &Path, window: (f64, f64)) -> Result<Vec<[f64; COLUMNS.len()]>> {
+/// Opens `trace`: its name for messages, its column names and the lines after the header.
+fn open_trace(
+    trace: &Path,
+) -> Result<(
+    String,
+    Vec<String>,
+    std::io::Lines<BufReader<std::fs::File>>,
+)> {
     let file = trace.display().to_string();
     let f = std::fs::File::open(trace).with_context(|| format!("opening trace {file}"))?;
     let mut lines = BufReader::new(f).lines();
     let header = lines
         .next()
         .with_context(|| format!("{file}: empty trace, no header row"))??;
-    let names: Vec<&str> = header.trim_end().split(',').collect();
+    let names = header.trim_end().split(',').map(String::from).collect();
+    Ok((file, names, lines))
+}
+
+/// Position of column `c` in `names` of trace `file`.
+fn column(file: &str, names: &[String], c: &str) -> Result<usize> {
+    Ok(names.iter().position(|n| n == c).ok_or_else(|| {
+        BadInput(format!(
+            "{file}: no column '{c}' (a trace from before the shift figures; rerun the cycle)"
+        ))
+    })?)
+}
+
+/// Reads the rows of `trace` with time in `window` (streamed; only those rows are kept).
+fn read_window(trace: &Path, window: (f64, f64)) -> Result<Vec<[f64; COLUMNS.len()]>> {
+    let (file, names, lines) = open_trace(trace)?;
     let mut idx = [0usize; COLUMNS.len()];
     for (k, c) in COLUMNS.iter().enumerate() {
-        idx[k] = names.iter().position(|n| n == c).ok_or_else(|| {
-            BadInput(format!(
-                "{file}: no column '{c}' (a trace from before the shift figures; rerun the cycle)"
-            ))
-        })?;
+        idx[k] = column(&file, &names, c)?;
     }
     let t_col = idx[0];
     let mut out = Vec::new();
