@@ -285,6 +285,46 @@ mod tests {
     }
 
     #[test]
+    fn the_mode_clutch_fill_and_the_slip_protection_refuse_values_out_of_range_naming_them() {
+        for (from, to, key) in [
+            (
+                "mode_clutch_fill_s = 0.136",
+                "mode_clutch_fill_s = 5.0",
+                "mode_change.mode_clutch_fill_s",
+            ),
+            (
+                "mode_clutch_slip_ramp_bar_per_s = 5.0",
+                "mode_clutch_slip_ramp_bar_per_s = -5.0",
+                "mode_change.mode_clutch_slip_ramp_bar_per_s",
+            ),
+            (
+                "isg_inertia_feedforward_kgm2 = 0.172",
+                "isg_inertia_feedforward_kgm2 = 20.0",
+                "mode_change.isg_inertia_feedforward_kgm2",
+            ),
+            (
+                "detect_s = 0.1 ",
+                "detect_s = 0.0 ",
+                "tcu.slip_protection.detect_s",
+            ),
+        ] {
+            let e = edited(from, to).unwrap_err().to_string();
+            assert!(
+                e.contains("cal/controller.toml") && e.contains(key),
+                "{to}: {e}"
+            );
+        }
+        // A table with a key it does not know is refused too.
+        let e = edited(
+            "raise_hold_s = 1.0                # [A] Pmax held from a detected episode; the map",
+            "raise_hold_secs = 1.0 # the map",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("raise_hold_secs"), "{e}");
+    }
+
+    #[test]
     fn an_ev_glide_threshold_outside_the_soc_band_is_refused_naming_key_and_range() {
         let e = edited("ev_glide_soc_on = 0.62 ", "ev_glide_soc_on = 0.70 ")
             .unwrap_err()
