@@ -989,7 +989,7 @@ fn engagement_jerks(dir: &Path) -> Vec<(f64, f64)> {
 /// with none of the three (no fill time, the 30 bar/s ramp from the kiss point, no
 /// feedforward): every engagement at or under 10 m/s^3, the worst under half the worst without
 /// them, and all together under half. (Measured when written, the 13 engagements: 1.5-6.9 m/s^3 built in,
-/// 6.2-31.5 m/s^3 without the three, 25-52 m/s^3 in 1st before this engagement, whose ISG
+/// 7.0-27.7 m/s^3 without the three, 25-52 m/s^3 in 1st before this engagement, whose ISG
 /// integrator also wound up during the crank.)
 #[test]
 fn the_mode_clutch_fills_then_locks_the_synchronised_engine_at_little_torque() {
