@@ -24,7 +24,7 @@
 //! SOC + k v^2 (k from `kinetic_soc_reserve_at_100_kmh`): the band sits lower by the SOC the
 //! kinetic energy will return in the stop.
 //!
-//! EV glide (`ev_glide`, on in the built-in calibration). Once SOC + k v^2 reaches
+//! EV glide (`ev_glide`, off in the built-in calibration). Once SOC + k v^2 reaches
 //! `ev_glide_soc_on`, the vehicle drives electrically whatever its speed up to
 //! `ev_glide_max_speed_kmh`, while the required power stays below `ev_glide_power_max_kw` and
 //! below what battery and motor can give, until SOC + k v^2 is back at `soc_target`; the engine

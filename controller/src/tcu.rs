@@ -107,7 +107,6 @@ struct SlipMonitor {
 impl SlipMonitor {
     /// `v`: [slip speed, detect time, least output speed, raise hold] in rad/s and s.
     fn new(v: [f64; 4], gear_ratios: &[f64], watch_mode_clutch: bool) -> Self {
-        let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
         let mut ratios = [0.0; ADAPTIVE_GEARS];
         let n = gear_ratios.len().min(ADAPTIVE_GEARS);
         ratios[..n].copy_from_slice(&gear_ratios[..n]);
@@ -222,6 +221,11 @@ impl Adaptive {
     }
 }
 
+/// Whole steps in `s` seconds.
+fn steps(s: f64) -> u64 {
+    (s / STEP_S).round().max(0.0) as u64
+}
+
 /// Bit of `PlantState::fault_flags` a sensor interface sets while a sensor is invalid.
 const SENSOR_INVALID: u32 = 1 << 4;
 
@@ -264,7 +268,7 @@ impl Tcu {
     /// Sets the Pmax hold from the start of a shift (a validated `tcu.pmax_hold_s`), rounded
     /// to whole steps as at start-up.
     pub(crate) fn set_pmax_hold_s(&mut self, s: f64) {
-        self.pmax_hold_steps = (s / STEP_S).round().max(0.0) as u64;
+        self.pmax_hold_steps = steps(s);
     }
 
     /// The line-pressure law, for calibration changes at run time.
@@ -279,7 +283,6 @@ impl Tcu {
         let schedule = ShiftSchedule::new(&c.tcu.shift_schedule, f)?;
         let vfs = InverseVfs::new(&c.tcu.lcsv, f)?;
         let eop = &c.tcu.eop;
-        let steps = |s: f64| (s / STEP_S).round().max(0.0) as u64;
         let adaptive = if strategy == Strategy::OptimalAdaptive {
             let Some(a) = &c.tcu.adaptive else {
                 return Err(CalibrationError::Inconsistent {
@@ -299,16 +302,7 @@ impl Tcu {
             let mut factor = [[1.0; 2]; ADAPTIVE_GEARS];
             factor[..a.learned.len()].copy_from_slice(&a.learned);
             Some(Adaptive {
-                monitor: SlipMonitor::new(
-                    [
-                        a.slip_speed_rad_s,
-                        a.detect_s,
-                        a.min_output_speed_rad_s,
-                        a.raise_hold_s,
-                    ],
-                    &c.vehicle.gear_ratios,
-                    false,
-                ),
+                monitor: SlipMonitor::new(a.monitor(), &c.vehicle.gear_ratios, false),
                 step: a.correction_step,
                 max: a.correction_max,
                 factor,
@@ -320,18 +314,11 @@ impl Tcu {
         } else {
             None
         };
-        let protection = c.tcu.slip_protection.as_ref().map(|p| {
-            SlipMonitor::new(
-                [
-                    p.slip_speed_rad_s,
-                    p.detect_s,
-                    p.min_output_speed_rad_s,
-                    p.raise_hold_s,
-                ],
-                &c.vehicle.gear_ratios,
-                true,
-            )
-        });
+        let protection = c
+            .tcu
+            .slip_protection
+            .as_ref()
+            .map(|p| SlipMonitor::new(p.monitor(), &c.vehicle.gear_ratios, true));
         Ok(Self {
             adaptive,
             protection,
@@ -749,7 +736,8 @@ mod tests {
         assert_eq!((off.capacity_factor, nan.capacity_estimate), (1.0, 1.0));
     }
 
-    /// A state in 3rd (ratio 1 in these tests) at `w_out` with input and engine speeds given.
+    /// A state in 3rd (ratio 1 in these tests), the output at 100 rad/s, with the input and
+    /// engine speeds given.
     fn turning(w_in: f64, w_e: f64) -> PlantState {
         PlantState {
             gear: 3,

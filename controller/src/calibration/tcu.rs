@@ -339,16 +339,17 @@ pub struct SlipProtectionCal {
 impl SlipProtectionCal {
     /// Checks every value; `f` names the file.
     pub fn validate(&self, f: &str) -> Result<(), CalibrationError> {
-        check_slip_monitor(
-            f,
-            "tcu.slip_protection",
-            [
-                self.slip_speed_rad_s,
-                self.detect_s,
-                self.min_output_speed_rad_s,
-                self.raise_hold_s,
-            ],
-        )
+        check_slip_monitor(f, "tcu.slip_protection", self.monitor())
+    }
+
+    /// The slip monitor's values: [slip speed, detect time, least output speed, raise hold].
+    pub fn monitor(&self) -> [f64; 4] {
+        [
+            self.slip_speed_rad_s,
+            self.detect_s,
+            self.min_output_speed_rad_s,
+            self.raise_hold_s,
+        ]
     }
 }
 
@@ -403,18 +404,19 @@ pub struct AdaptiveCal {
 }
 
 impl AdaptiveCal {
+    /// The slip monitor's values: [slip speed, detect time, least output speed, raise hold].
+    pub fn monitor(&self) -> [f64; 4] {
+        [
+            self.slip_speed_rad_s,
+            self.detect_s,
+            self.min_output_speed_rad_s,
+            self.raise_hold_s,
+        ]
+    }
+
     /// Checks every value; `f` names the file.
     pub fn validate(&self, f: &str, gears: usize) -> Result<(), CalibrationError> {
-        check_slip_monitor(
-            f,
-            "tcu.adaptive",
-            [
-                self.slip_speed_rad_s,
-                self.detect_s,
-                self.min_output_speed_rad_s,
-                self.raise_hold_s,
-            ],
-        )?;
+        check_slip_monitor(f, "tcu.adaptive", self.monitor())?;
         check_positive(
             f,
             "tcu.adaptive.correction_step",
