@@ -25,7 +25,7 @@ use hil_common::csv::{CsvError, CsvText};
 use hil_common::table::{Table1, Table2, TableError};
 
 const PLANT_TOML: &str = include_str!("../config/plant.toml");
-const ENGINE_BSFC_CSV: &str = include_str!("../data/engine_saturn19_bsfc_gpkwh.csv");
+const ENGINE_BSFC_CSV: &str = include_str!("../data/engine_prius_jpn15_bsfc_gpkwh.csv");
 const ENGINE_MAX_TORQUE_CSV: &str = include_str!("../data/engine_saturn19_maxtorque.csv");
 const MOTOR_EFF_CSV: &str = include_str!("../data/motor_prius_jpn30_eff.csv");
 const MOTOR_MAX_TORQUE_CSV: &str = include_str!("../data/motor_prius_jpn30_maxtorque.csv");
@@ -173,6 +173,30 @@ pub struct DataFiles {
     pub motor_max_torque_csv: String,
 }
 
+/// Loads on the high-voltage bus that run whatever the drivetrain does (`[accessories]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AccessoryParams {
+    /// The low-voltage loads (control units, fuel pump, ignition, cooling fan, steering) as
+    /// drawn from the HV battery through the DC/DC converter, W; constant over the run.
+    pub electrical_load_w: f64,
+}
+
+/// Highest accessory load accepted, W (a car's 12 V system supplies a few kW at most).
+pub const MAX_ACCESSORY_LOAD_W: f64 = 5000.0;
+
+impl AccessoryParams {
+    fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let c = Check::new(file, "accessories");
+        c.within(
+            "electrical_load_w",
+            self.electrical_load_w,
+            0.0,
+            MAX_ACCESSORY_LOAD_W,
+        )
+    }
+}
+
 /// Numerical settings of the drivetrain solver (not physics; kept in config so that no number
 /// hides in code).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -225,6 +249,8 @@ pub struct PlantParams {
     pub transmission: TransmissionParams,
     /// Shift-quality measurement.
     pub shift_quality: crate::shift_quality::ShiftQualityParams,
+    /// Loads on the high-voltage bus besides the drivetrain's.
+    pub accessories: AccessoryParams,
     /// Solver numerics.
     pub numerics: NumericsParams,
 }
@@ -251,6 +277,7 @@ impl PlantParams {
         self.mode_clutch.validate(file)?;
         self.transmission.validate(file)?;
         self.shift_quality.validate(file)?;
+        self.accessories.validate(file)?;
         self.numerics.validate(file)
     }
 }
@@ -538,7 +565,7 @@ impl PlantConfig {
             [
                 (
                     ENGINE_BSFC_CSV,
-                    "plant/data/engine_saturn19_bsfc_gpkwh.csv (built-in)",
+                    "plant/data/engine_prius_jpn15_bsfc_gpkwh.csv (built-in)",
                 ),
                 (
                     ENGINE_MAX_TORQUE_CSV,
@@ -746,7 +773,7 @@ mod tests {
 
     #[test]
     fn malformed_map_cell_names_row_and_column() {
-        let text = ENGINE_BSFC_CSV.replacen("442.8", "abc", 1);
+        let text = ENGINE_BSFC_CSV.replacen("402.4", "abc", 1);
         let e = Grid::parse(&text, "bsfc.csv").unwrap_err();
         let m = e.to_string();
         assert!(m.contains("bsfc.csv: row 5") && m.contains("abc"), "{m}");

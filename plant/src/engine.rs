@@ -5,9 +5,12 @@
 //! clamp(T_cmd, 0, T_max(w_e)) and otherwise -T_fric(w_e), with
 //! T_fric(w) = (c_0 + c_1 w + c_2 w^2) min(1, w / w_reg) (motoring torque, N m; the ramp below
 //! w_reg keeps a stopped engine at rest). Fuel rate mdot = BSFC(T_e, w_e) T_e w_e / 3.6e6 g/s
-//! (BSFC in g/kWh). Maps: ADVISOR FC_SI95 (Saturn 1.9 L, 95 kW). The target 2.4 L is modelled by
-//! scaling the torque axis by k = 1.28 [A] and keeping BSFC over the scaled torque (same BMEP,
-//! same efficiency): T_max,2.4(w) = k T_max,1.9(w), BSFC_2.4(k T, w) = BSFC_1.9(T, w). At zero
+//! (BSFC in g/kWh). Maps (plant.toml `[data]`): the full-load curve of ADVISOR FC_SI95 (Saturn
+//! 1.9 L, 95 kW) scaled by k = `torque_scale` to the target 2.4 L's published peak,
+//! T_max,2.4(w) = k T_max,1.9(w); the BSFC of ADVISOR FC_PRIUS_JPN (Prius 1.5 L Atkinson) over
+//! its torque axis scaled by k_b = `bsfc_torque_scale` (the displacement ratio: same BMEP, same
+//! efficiency), BSFC_2.4(k_b T, w) = BSFC_1.5(T, w). The map must reach the full-load curve's
+//! torque and speed (the fuel rate is held at its edges). At zero
 //! brake torque (idle) the fuel rate is extrapolated linearly from the map's two lowest rows
 //! (the ADVISOR convention for a fuel-use map), floored at zero.
 
@@ -25,8 +28,11 @@ use hil_common::units::{J_PER_KWH, RAD_S_PER_RPM};
 pub struct EngineParams {
     /// Crank, flywheel and damper inertia, kg m^2.
     pub inertia_kgm2: f64,
-    /// Torque scale from the source engine, -.
+    /// Torque scale of the full-load curve from its source engine, -.
     pub torque_scale: f64,
+    /// Torque scale of the BSFC map from its source engine (the displacement ratio keeps the
+    /// BSFC at equal BMEP), -.
+    pub bsfc_torque_scale: f64,
     /// A cranked engine fires above this speed, rpm.
     pub firing_speed_rpm: f64,
     /// A running engine stops below this speed, rpm.
@@ -52,6 +58,7 @@ impl EngineParams {
         let c = Check::new(file, "engine");
         c.positive("inertia_kgm2", self.inertia_kgm2)?;
         c.positive("torque_scale", self.torque_scale)?;
+        c.positive("bsfc_torque_scale", self.bsfc_torque_scale)?;
         c.positive("firing_speed_rpm", self.firing_speed_rpm)?;
         c.within(
             "stall_speed_rpm",
@@ -172,7 +179,38 @@ impl Engine {
             source,
         })?;
         let speeds: Vec<f64> = bsfc.cols.iter().map(|v| v * RAD_S_PER_RPM).collect();
-        let torques: Vec<f64> = bsfc.rows.iter().map(|v| v * k).collect();
+        let kb = p.bsfc_torque_scale;
+        let torques: Vec<f64> = bsfc.rows.iter().map(|v| v * kb).collect();
+        // The fuel rate is held at the map's edges: a map that ends below the full-load curve
+        // would leave the fuel of the engine's highest torques or speeds uncounted.
+        let t_full = max_torque.y.iter().fold(0.0_f64, |a, &v| a.max(v)) * k;
+        let t_top = torques.last().copied().unwrap_or(0.0);
+        if t_top < t_full {
+            return Err(ConfigError::Data {
+                file: bsfc.file.clone(),
+                row: bsfc.lines.last().copied().unwrap_or(0),
+                message: format!(
+                    "the top torque row {} N m x bsfc_torque_scale {kb} = {t_top:.1} N m lies \
+                     below the full-load curve's {t_full:.1} N m ({} x torque_scale {k}); \
+                     allowed: a map that covers the full-load torque",
+                    bsfc.rows.last().copied().unwrap_or(0.0),
+                    max_torque.file
+                ),
+            });
+        }
+        let n_top = bsfc.cols.last().copied().unwrap_or(0.0);
+        let n_full = max_torque.x.last().copied().unwrap_or(0.0);
+        if n_top < n_full {
+            return Err(ConfigError::Data {
+                file: bsfc.file.clone(),
+                row: 0,
+                message: format!(
+                    "the top speed column {n_top} rpm lies below the full-load curve's last \
+                     speed {n_full} rpm ({}); allowed: a map that covers the full-load speeds",
+                    max_torque.file
+                ),
+            });
+        }
         let nc = speeds.len();
         let bsfc_t = Table2::new(
             "torque_nm",
@@ -329,6 +367,7 @@ impl Engine {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::PlantConfig;
 
     fn engine() -> (Engine, Grid) {
         let c = crate::config::PlantConfig::builtin().unwrap();
@@ -341,9 +380,15 @@ mod tests {
     #[test]
     fn fuel_at_three_map_points_equals_the_map() {
         let (e, g) = engine();
-        // (row, col) nodes of the source map: (78 N m, 2000 rpm), (124.8, 2500), (46.8, 4000).
-        for (i, j) in [(4usize, 3usize), (7, 4), (2, 7)] {
-            let t = g.rows[i] * 1.28;
+        // (row, col) nodes of the source map: (42.44 N m, 1500 rpm), (67.94, 2250),
+        // (25.49, 4000).
+        let kb = PlantConfig::builtin()
+            .unwrap()
+            .plant
+            .engine
+            .bsfc_torque_scale;
+        for (i, j) in [(4usize, 3usize), (7, 6), (2, 12)] {
+            let t = g.rows[i] * kb;
             let w = g.cols[j] * RAD_S_PER_RPM;
             let bsfc = g.values[i * g.cols.len() + j];
             let expected = bsfc * t * w / 3.6e6;
@@ -376,7 +421,36 @@ mod tests {
         let (e, g) = engine();
         let w = 1000.0 * RAD_S_PER_RPM;
         let idle = e.fuel_rate_g_s(0.0, w);
-        assert!(idle > 0.0 && idle < e.fuel_rate_g_s(g.rows[0] * 1.28, w));
+        let kb = PlantConfig::builtin()
+            .unwrap()
+            .plant
+            .engine
+            .bsfc_torque_scale;
+        assert!(idle > 0.0 && idle < e.fuel_rate_g_s(g.rows[0] * kb, w));
+    }
+
+    #[test]
+    fn a_map_short_of_the_full_load_torque_or_speed_is_refused_with_its_file() {
+        let c = PlantConfig::builtin().unwrap();
+        let mut p = c.plant.engine.clone();
+        // Scaled less, the map's top row ends below the full-load curve's 211.7 N m.
+        p.bsfc_torque_scale = 1.5;
+        let m = Engine::new(&p, &c.engine_bsfc, &c.engine_max_torque)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("engine_prius_jpn15_bsfc_gpkwh.csv")
+                && m.contains("202.5 N m")
+                && m.contains("211.7 N m"),
+            "{m}"
+        );
+        let mut short = c.engine_max_torque.clone();
+        short.x.push(7000.0);
+        short.y.push(100.0);
+        let m = Engine::new(&c.plant.engine, &c.engine_bsfc, &short)
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("6000 rpm") && m.contains("7000 rpm"), "{m}");
     }
 
     #[test]

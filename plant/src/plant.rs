@@ -100,6 +100,8 @@ pub struct Plant {
     /// E (V) and R (ohm) at the present SOC, and the power limits there (discharge, charge), W.
     battery_now: [f64; 4],
     hyd: HydraulicsOutput,
+    /// Constant HV-bus load of the accessories, W.
+    accessory_w: f64,
     element_pressure_pa: [f64; MAX_ELEMENTS],
     element_stroke: [f64; MAX_ELEMENTS],
     mode_clutch_pressure_pa: f64,
@@ -226,6 +228,7 @@ impl Plant {
                 p.numerics.pressure_snap_pa,
             ),
             hyd: hydraulics.output(),
+            accessory_w: p.accessories.electrical_load_w,
             transmission,
             hydraulics,
             cycle,

@@ -52,12 +52,14 @@ pub struct EnergyBooks {
     pub isg_loss_j: f64,
     /// Battery ohmic loss.
     pub battery_loss_j: f64,
-    /// Battery terminal energy delivered (motor + ISG + EOP electrical).
+    /// Battery terminal energy delivered (motor + ISG + EOP + accessories, electrical).
     pub battery_terminal_j: f64,
     /// Mechanical oil pump: shaft work taken from the input shaft.
     pub mop_j: f64,
     /// Electric oil pump: electrical energy from the HV battery (through the DC/DC).
     pub eop_j: f64,
+    /// Accessories: electrical energy from the HV battery (`[accessories]`).
+    pub accessory_j: f64,
     /// Friction brakes.
     pub brake_j: f64,
     /// Rolling resistance.
@@ -92,6 +94,7 @@ impl EnergyBooks {
             + self.battery_loss_j
             + self.mop_j
             + self.eop_j
+            + self.accessory_j
             + self.brake_j
             + self.rolling_j
             + self.aero_j
@@ -118,6 +121,7 @@ impl EnergyBooks {
             self.battery_loss_j,
             self.mop_j,
             self.eop_j,
+            self.accessory_j,
             self.brake_j,
             self.rolling_j,
             self.aero_j,

@@ -89,24 +89,24 @@ fn motor_map_efficiency_above_one_names_the_data_file_and_row() {
 fn non_monotone_map_axis_names_the_data_file_and_breakpoint() {
     let root = config_copy("axis");
     edit(
-        &root.join("data/engine_saturn19_bsfc_gpkwh.csv"),
-        ",3000,3500,",
-        ",3500,3000,",
+        &root.join("data/engine_prius_jpn15_bsfc_gpkwh.csv"),
+        ",3000,3250,",
+        ",3250,3000,",
     );
     let m = load_err(&root);
     assert!(
-        m.contains("engine_saturn19_bsfc_gpkwh.csv: row 3") && m.contains("3000 follows 3500"),
+        m.contains("engine_prius_jpn15_bsfc_gpkwh.csv: row 3") && m.contains("3000 follows 3250"),
         "{m}"
     );
     let root = config_copy("axis-row");
     edit(
-        &root.join("data/engine_saturn19_bsfc_gpkwh.csv"),
-        "62.4,",
-        "40.0,",
+        &root.join("data/engine_prius_jpn15_bsfc_gpkwh.csv"),
+        "42.44,",
+        "30.00,",
     );
     let m = load_err(&root);
     assert!(
-        m.contains("engine_saturn19_bsfc_gpkwh.csv: row 7") && m.contains("40 follows 46.8"),
+        m.contains("engine_prius_jpn15_bsfc_gpkwh.csv: row 8") && m.contains("30 follows 34.04"),
         "{m}"
     );
 }

@@ -21,7 +21,7 @@ const GEAR_TRAIN_TOML: &str = include_str!("../config/gear_train.toml");
 const HYDRAULICS_TOML: &str = include_str!("../config/hydraulics.toml");
 const RUNNER_TOML: &str = include_str!("../config/runner.toml");
 const FTP72_CSV: &str = include_str!("../data/ftp72.csv");
-const BSFC_CSV: &str = include_str!("../data/engine_saturn19_bsfc_gpkwh.csv");
+const BSFC_CSV: &str = include_str!("../data/engine_prius_jpn15_bsfc_gpkwh.csv");
 const MAX_TORQUE_CSV: &str = include_str!("../data/engine_saturn19_maxtorque.csv");
 
 proptest! {

@@ -4,15 +4,17 @@
 //! At each speed column n of the map, the OOL torque is the brake torque of least brake-specific
 //! fuel consumption within the full-load curve:
 //!
-//! T_OOL(n) = s * argmin_{T <= T_max(n)/s} bsfc(n, T)
+//! T_OOL(n) = s_b * argmin_{T <= s T_max(n) / s_b} bsfc(n, T)
 //!
 //! with bsfc linear in T between the map's torque rows (so the minimum lies on a row or on the
-//! full-load limit), s the engine torque scale of the plant configuration (the map is a 1.9 L
-//! engine's, scaled to the 2.4 L target; TARGET_HEV.md), T_max the full-load curve. Where several
+//! full-load limit), s_b the BSFC map's torque scale and s the full-load curve's, both from the
+//! plant configuration (the map is a 1.5 L engine's, the curve a 1.9 L engine's, each scaled to
+//! the 2.4 L target; TARGET_HEV.md), T_max the full-load curve of the source file. Where several
 //! torques share the least BSFC (the map's plateaus) the lowest is taken: the same fuel per kWh
 //! with less surplus to store. The paper's HEV split (section 4.2.2) runs the engine on this line.
 //!
-//! Inputs come from the plant configuration (`[data]` and `[engine] torque_scale` of plant.toml),
+//! Inputs come from the plant configuration (`[data]` and `[engine] torque_scale`,
+//! `bsfc_torque_scale` of plant.toml),
 //! so the line always matches the map the plant burns fuel by.
 
 use std::fmt::Write as _;
@@ -194,10 +196,16 @@ fn interp(x: &[f64], y: &[f64], v: f64) -> f64 {
 }
 
 /// The line at every speed column of the map.
-pub fn derive(map: &BsfcMap, full_load: &(Vec<f64>, Vec<f64>), torque_scale: f64) -> Vec<OolPoint> {
+pub fn derive(
+    map: &BsfcMap,
+    full_load: &(Vec<f64>, Vec<f64>),
+    full_load_scale: f64,
+    torque_scale: f64,
+) -> Vec<OolPoint> {
     let mut out = Vec::with_capacity(map.speed_rpm.len());
     for (c, &n) in map.speed_rpm.iter().enumerate() {
-        let t_max = interp(&full_load.0, &full_load.1, n);
+        // The full-load limit in the map's own torque units.
+        let t_max = interp(&full_load.0, &full_load.1, n) * full_load_scale / torque_scale;
         let col: Vec<f64> = map.bsfc.iter().map(|r| r[c]).collect();
         // Candidates: every torque row within the full-load limit, and the limit itself.
         let mut best: Option<(f64, f64)> = None;
@@ -271,20 +279,25 @@ pub fn derive_from_plant_config(plant_config: &Path) -> Result<String> {
                 ))
             })
     };
-    let scale = v
-        .get("engine")
-        .and_then(|t| t.get("torque_scale"))
-        .and_then(|x| x.as_float())
-        .ok_or_else(|| {
-            bad(format!(
-                "{file}: key `engine.torque_scale` missing or not a number"
-            ))
-        })?;
-    if !(scale > 0.0 && scale.is_finite()) {
-        return Err(bad(format!(
-            "{file}: key `engine.torque_scale` = {scale}; allowed: above 0"
-        )));
-    }
+    let get_scale = |key: &str| -> Result<f64> {
+        let scale = v
+            .get("engine")
+            .and_then(|t| t.get(key))
+            .and_then(|x| x.as_float())
+            .ok_or_else(|| {
+                bad(format!(
+                    "{file}: key `engine.{key}` missing or not a number"
+                ))
+            })?;
+        if !(scale > 0.0 && scale.is_finite()) {
+            return Err(bad(format!(
+                "{file}: key `engine.{key}` = {scale}; allowed: above 0"
+            )));
+        }
+        Ok(scale)
+    };
+    let full_scale = get_scale("torque_scale")?;
+    let scale = get_scale("bsfc_torque_scale")?;
     let dir = plant_config.parent().unwrap_or(Path::new("."));
     let bsfc_rel = get_str("data", "engine_bsfc_csv")?;
     let max_rel = get_str("data", "engine_max_torque_csv")?;
@@ -298,13 +311,13 @@ pub fn derive_from_plant_config(plant_config: &Path) -> Result<String> {
     let (mt, mf) = read(&max_rel)?;
     let map = parse_bsfc(&bt, &bf)?;
     let full = parse_max_torque(&mt, &mf)?;
-    let points = derive(&map, &full, scale);
+    let points = derive(&map, &full, full_scale, scale);
     let name = Path::new(&bsfc_rel)
         .file_name()
         .map_or(bsfc_rel.clone(), |n| n.to_string_lossy().into_owned());
     Ok(render(
         &points,
-        &format!("plant/data/{name} x engine.torque_scale of plant/config/plant.toml"),
+        &format!("plant/data/{name} x engine.bsfc_torque_scale of plant/config/plant.toml"),
         scale,
     ))
 }
@@ -357,7 +370,7 @@ mod tests {
         )
         .unwrap();
         let full = (vec![1000.0, 2000.0], vec![25.0, 40.0]);
-        let p = derive(&map, &full, 2.0);
+        let p = derive(&map, &full, 2.0, 2.0);
         // 1000 rpm: row 30 lies beyond full load (25); at the limit the interpolated BSFC is
         // 290, below row 20's 300, so the limit wins.
         assert_eq!(p[0].torque_nm, 50.0);
@@ -368,9 +381,20 @@ mod tests {
     }
 
     #[test]
+    fn the_full_load_limit_is_taken_to_the_maps_torque_scale() {
+        // Map of a smaller engine scaled by 2, full-load curve given for the target (scale 1):
+        // 25 N m of the target is 12.5 N m of the map, where the limit (BSFC 400 + 0.25 x -100
+        // = 375) beats row 10's 400.
+        let map = parse_bsfc("t\\n,1000\n10,400\n20,300\n", "m.csv").unwrap();
+        let p = derive(&map, &(vec![1000.0], vec![25.0]), 1.0, 2.0);
+        assert_eq!(p[0].torque_nm, 25.0);
+        assert!((p[0].bsfc_g_per_kwh - 375.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn plateau_takes_the_lowest_torque() {
         let map = parse_bsfc("t\\n,1000\n10,300\n20,250\n30,250\n", "m.csv").unwrap();
-        let p = derive(&map, &(vec![1000.0], vec![100.0]), 1.0);
+        let p = derive(&map, &(vec![1000.0], vec![100.0]), 1.0, 1.0);
         assert_eq!(p[0].torque_nm, 20.0);
     }
 

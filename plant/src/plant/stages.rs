@@ -156,7 +156,7 @@ impl Plant {
         let isg = self.isg.step(c.isg_torque_nm, w0[0]);
         let mut mot = self.motor.step(c.motor_torque_nm, w0[1]);
         let [_, _, p_dis, p_chg] = self.battery_now;
-        let p_other = isg.electric_power_w + self.hyd.eop_electric_power_w;
+        let p_other = isg.electric_power_w + self.hyd.eop_electric_power_w + self.accessory_w;
         if mot.electric_power_w > 0.0 && mot.electric_power_w + p_other > p_dis {
             let scale = ((p_dis - p_other) / mot.electric_power_w).clamp(0.0, 1.0);
             mot = self.motor.step(mot.torque_nm * scale, w0[1]);
@@ -298,13 +298,16 @@ impl Plant {
         }
     }
 
-    /// Stage 6: the battery delivers the motor's, the ISG's and the EOP's power at the OCV and
+    /// Stage 6: the battery delivers the motor's, the ISG's, the EOP's and the accessories'
+    /// power at the OCV and
     /// resistance of t_k; the limits for the next step follow the new SOC.
     #[inline]
     pub(super) fn step_battery(&mut self, tq: &Torques) -> BatteryStep {
         let [ocv_v, r_ohm, _, _] = self.battery_now;
-        let p_batt =
-            tq.mot.electric_power_w + tq.isg.electric_power_w + self.hyd.eop_electric_power_w;
+        let p_batt = tq.mot.electric_power_w
+            + tq.isg.electric_power_w
+            + self.hyd.eop_electric_power_w
+            + self.accessory_w;
         let bo = self
             .battery
             .step_at(&mut self.battery_state, p_batt, self.dt_s, ocv_v, r_ohm);
@@ -345,6 +348,7 @@ impl Plant {
             e.motor_loss_j += mot.electric_power_w * dt - motor_work;
             e.mop_j += drag * wm[1] * dt + rest_j[1];
             e.eop_j += self.hyd.eop_electric_power_w * dt;
+            e.accessory_j += self.accessory_w * dt;
             e.aero_j += tq.t_aero * wm[2] * dt;
             e.grade_j += tq.t_grade * wm[2] * dt;
             e.brake_j += ground * brake_share;
@@ -607,7 +611,7 @@ mod tests {
         let p_dis = 0.25 * free.mot.electric_power_w;
         p.battery_now[2] = p_dis;
         let limited = p.torques(&c, w0, 0.0);
-        let p_other = limited.isg.electric_power_w + p.hyd.eop_electric_power_w;
+        let p_other = limited.isg.electric_power_w + p.hyd.eop_electric_power_w + p.accessory_w;
         let drawn = limited.mot.electric_power_w + p_other;
         // The torque is scaled by the share of the limit left after the ISG and EOP.
         let scale = (p_dis - p_other) / free.mot.electric_power_w;
@@ -669,7 +673,10 @@ mod tests {
         tq.mot.electric_power_w = 20.0e3;
         tq.isg.electric_power_w = 1.0e3;
         let bat = p.step_battery(&tq);
-        assert_eq!(bat.power_w, 21.0e3 + p.hyd.eop_electric_power_w);
+        assert_eq!(
+            bat.power_w,
+            21.0e3 + p.hyd.eop_electric_power_w + p.accessory_w
+        );
         let delivered = bat.out.terminal_power_w;
         assert!(
             (delivered - bat.power_w).abs() < 1.0e-9 * bat.power_w,
