@@ -686,6 +686,7 @@ impl PlantConfig {
         let motor_efficiency = Grid::parse(data[2].0, data[2].1)?;
         let motor_max_torque = Curve::parse(data[3].0, data[3].1)?;
         crate::engine::validate_maps(&engine_bsfc, &engine_max_torque)?;
+        crate::engine::check_coverage(&plant.engine, &engine_bsfc, &engine_max_torque)?;
         crate::motor::validate_maps(&motor_efficiency, &motor_max_torque)?;
         Ok(Self {
             origin,

@@ -125,6 +125,46 @@ pub fn validate_maps(bsfc: &Grid, max_torque: &Curve) -> Result<(), ConfigError>
     Ok(())
 }
 
+/// The BSFC grid, scaled, must reach the scaled full-load curve's highest torque and its last
+/// speed: the fuel rate is held at the grid's edges, so a map that ends short of them would
+/// leave the fuel of the engine's highest torques or speeds uncounted.
+pub fn check_coverage(
+    p: &EngineParams,
+    bsfc: &Grid,
+    max_torque: &Curve,
+) -> Result<(), ConfigError> {
+    let (k, kb) = (p.torque_scale, p.bsfc_torque_scale);
+    let t_full = max_torque.y.iter().fold(0.0_f64, |a, &v| a.max(v)) * k;
+    let t_top = bsfc.rows.last().copied().unwrap_or(0.0) * kb;
+    if t_top < t_full {
+        return Err(ConfigError::Data {
+            file: bsfc.file.clone(),
+            row: bsfc.lines.last().copied().unwrap_or(0),
+            message: format!(
+                "the top torque row {} N m x bsfc_torque_scale {kb} = {t_top:.1} N m lies \
+                 below the full-load curve's {t_full:.1} N m ({} x torque_scale {k}); \
+                 allowed: a map that covers the full-load torque",
+                bsfc.rows.last().copied().unwrap_or(0.0),
+                max_torque.file
+            ),
+        });
+    }
+    let n_top = bsfc.cols.last().copied().unwrap_or(0.0);
+    let n_full = max_torque.x.last().copied().unwrap_or(0.0);
+    if n_top < n_full {
+        return Err(ConfigError::Data {
+            file: bsfc.file.clone(),
+            row: 0,
+            message: format!(
+                "the top speed column {n_top} rpm lies below the full-load curve's last \
+                 speed {n_full} rpm ({}); allowed: a map that covers the full-load speeds",
+                max_torque.file
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Engine state for one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EngineStateVars {
@@ -181,36 +221,7 @@ impl Engine {
         let speeds: Vec<f64> = bsfc.cols.iter().map(|v| v * RAD_S_PER_RPM).collect();
         let kb = p.bsfc_torque_scale;
         let torques: Vec<f64> = bsfc.rows.iter().map(|v| v * kb).collect();
-        // The fuel rate is held at the map's edges: a map that ends below the full-load curve
-        // would leave the fuel of the engine's highest torques or speeds uncounted.
-        let t_full = max_torque.y.iter().fold(0.0_f64, |a, &v| a.max(v)) * k;
-        let t_top = torques.last().copied().unwrap_or(0.0);
-        if t_top < t_full {
-            return Err(ConfigError::Data {
-                file: bsfc.file.clone(),
-                row: bsfc.lines.last().copied().unwrap_or(0),
-                message: format!(
-                    "the top torque row {} N m x bsfc_torque_scale {kb} = {t_top:.1} N m lies \
-                     below the full-load curve's {t_full:.1} N m ({} x torque_scale {k}); \
-                     allowed: a map that covers the full-load torque",
-                    bsfc.rows.last().copied().unwrap_or(0.0),
-                    max_torque.file
-                ),
-            });
-        }
-        let n_top = bsfc.cols.last().copied().unwrap_or(0.0);
-        let n_full = max_torque.x.last().copied().unwrap_or(0.0);
-        if n_top < n_full {
-            return Err(ConfigError::Data {
-                file: bsfc.file.clone(),
-                row: 0,
-                message: format!(
-                    "the top speed column {n_top} rpm lies below the full-load curve's last \
-                     speed {n_full} rpm ({}); allowed: a map that covers the full-load speeds",
-                    max_torque.file
-                ),
-            });
-        }
+        check_coverage(p, bsfc, max_torque)?;
         let nc = speeds.len();
         let bsfc_t = Table2::new(
             "torque_nm",

@@ -56,6 +56,38 @@ fn negative_mass_names_file_key_value_and_range() {
 }
 
 #[test]
+fn a_negative_accessory_load_and_a_map_short_of_full_load_are_refused_at_load() {
+    let root = config_copy("accessory");
+    let file = root.join("config/plant.toml");
+    edit(
+        &file,
+        "electrical_load_w = 350.0",
+        "electrical_load_w = -350.0",
+    );
+    let m = load_err(&root);
+    assert!(
+        m.contains("plant.toml")
+            && m.contains("accessories.electrical_load_w")
+            && m.contains("-350"),
+        "{m}"
+    );
+    assert!(m.contains("allowed"), "{m}");
+    // Scaled by 1.28 instead of 1.6, the Atkinson map's top row (135 N m) reaches 172.8 N m,
+    // short of the 211.7 N m full load: its fuel there would be held at the edge.
+    let root = config_copy("coverage");
+    let file = root.join("config/plant.toml");
+    edit(&file, "bsfc_torque_scale = 1.6", "bsfc_torque_scale = 1.28");
+    let m = load_err(&root);
+    assert!(
+        m.contains("engine_prius_jpn15_bsfc_gpkwh.csv")
+            && m.contains("172.8 N m")
+            && m.contains("211.7 N m")
+            && m.contains("allowed"),
+        "{m}"
+    );
+}
+
+#[test]
 fn efficiency_above_one_names_file_and_key() {
     let root = config_copy("eff");
     edit(
