@@ -612,7 +612,14 @@ impl ShiftControl {
                 // torque when the off-going path, released over the phase, breaks loose (a step
                 // down of the output at the inertia phase's start), while with it an element
                 // stronger than the TCU's capacity model ties the gearbox up.
-                let oncoming_pa = if kind == ShiftType::PowerOnUp && p.lead_oncoming_ramp {
+                // With the capacity learned, the lead waits for a learned ratio: the first
+                // power-on upshift after a reset runs the ramp as it is and teaches it (led on
+                // the calibrated start, a lining stronger while slipping than the TCU's model
+                // ties the gearbox up and, on the 14 s launch's first 1-2 of the rising lining,
+                // misses its lock-up: 443 ms against 390 ms as it is).
+                let led = p.lead_oncoming_ramp
+                    && (p.learn_capacity_weight.is_none() || self.learned_capacity.is_some());
+                let oncoming_pa = if kind == ShiftType::PowerOnUp && led {
                     let c = self.gearbox_input_nm(p, i, s) * self.oncoming_capacity(p);
                     self.led_ramp(p, x_on, (&on, p_kiss), c).0
                 } else {
