@@ -678,9 +678,9 @@ fn median(v: &[f64]) -> f64 {
 
 /// The power-on upshift's on-coming ramp led by one apply lag to the gearbox input torque times
 /// the on-coming capacity ratio learned from the power-on upshifts' inertia phases
-/// (`power_on_upshift_leads_oncoming_ramp`, off in the built-in calibration, with
-/// `learn_oncoming_capacity`, built in), over FTP-72, against the ramp as it is (built in) and
-/// the ramp led on the TCU's capacity model alone. On the built-in (flat) friction curve the
+/// (`power_on_upshift_leads_oncoming_ramp` with `learn_oncoming_capacity`, both built in since
+/// 18 Dec), over FTP-72, against the ramp as it is and the ramp led on the TCU's capacity model
+/// alone. On the built-in (flat) friction curve the
 /// highest power-on upshift peak jerk falls below the unled ramp's (the element holds about the
 /// gearbox input torque when the old path breaks loose, not some 80 % of it). On a lining whose
 /// coefficient rises with sliding speed (stronger while slipping than the model) the ramp led on
@@ -692,41 +692,42 @@ fn the_led_oncoming_ramp_lowers_the_worst_upshift_jerk_and_its_learned_capacity_
 ) {
     let root = scratch("oncoming-lead");
     let cycle = workspace().join("plant/data/ftp72.csv");
-    let lead = (
-        "power_on_upshift_leads_oncoming_ramp = false",
-        "power_on_upshift_leads_oncoming_ramp = true",
+    // Built in: led on the learned ratio. The ramp as it is, and led on the model.
+    let unled = calibration_with_all(
+        &root,
+        "unled",
+        &[(
+            "power_on_upshift_leads_oncoming_ramp = true ",
+            "power_on_upshift_leads_oncoming_ramp = false",
+        )],
     );
-    let led = calibration_with_all(&root, "led", &[lead]);
     let model = calibration_with_all(
         &root,
         "model",
-        &[
-            lead,
-            (
-                "learn_oncoming_capacity = true",
-                "learn_oncoming_capacity = false",
-            ),
-        ],
+        &[(
+            "learn_oncoming_capacity = true",
+            "learn_oncoming_capacity = false",
+        )],
     );
     let rising = plant_config_with_friction(&root, "rising", RISING_LINING.0, RISING_LINING.1);
-    let (led, model, rising) = (
-        led.to_str().unwrap(),
+    let (unled, model, rising) = (
+        unled.to_str().unwrap(),
         model.to_str().unwrap(),
         rising.to_str().unwrap(),
     );
     let runs: Vec<serde_json::Value> = std::thread::scope(|sc| {
         let hs: Vec<_> = [
-            ("flat", vec![]),
-            ("flat-led", vec!["--calibration", led]),
-            ("rising", vec!["--plant-config", rising]),
+            ("flat", vec!["--calibration", unled]),
+            ("flat-led", vec![]),
+            (
+                "rising",
+                vec!["--plant-config", rising, "--calibration", unled],
+            ),
             (
                 "rising-model",
                 vec!["--plant-config", rising, "--calibration", model],
             ),
-            (
-                "rising-led",
-                vec!["--plant-config", rising, "--calibration", led],
-            ),
+            ("rising-led", vec!["--plant-config", rising]),
         ]
         .into_iter()
         .map(|(tag, extra)| {
@@ -829,21 +830,35 @@ fn the_learned_oncoming_capacity_is_written_for_the_next_run_and_is_higher_on_wo
 /// (the engine coupled, the motor already charging), the ISG takes the rest on the crank, so the
 /// on-coming element no longer carries the inertia torque the motor could not take: each such
 /// upshift's inertia phase comes closer to its target and its elements heat less; the other
-/// shifts stay within 5 J of slip heat. (Measured when written: five 1-2s, inertia phase 323-334 -> 347-350 ms
+/// shifts stay within 5 J of slip heat (both runs with the on-coming ramp led on the TCU's model,
+/// so that no learned ratio carries one shift's change into the next). (Measured when written,
+/// before the led ramp: five 1-2s, inertia phase 323-334 -> 347-350 ms
 /// against 350, slip energy 1683-2321 -> 1612-2228 J, peak jerk 5.7-10.4 -> 4.4-5.7 m/s^3.)
 #[test]
 fn the_isg_takes_the_cut_the_motor_cannot_and_those_upshifts_reach_their_target() {
     let root = scratch("isg-cut");
     let cycle = workspace().join("plant/data/ftp72.csv");
-    let motor_alone = calibration_with(
+    // The led ramp's learned capacity ratio carries each upshift's outcome into the next one,
+    // so that a change in one shift would move every later one: both runs lead on the model.
+    let on_model = (
+        "learn_oncoming_capacity = true",
+        "learn_oncoming_capacity = false",
+    );
+    let with_isg = calibration_with_all(&root, "with-isg-cal", &[on_model]);
+    let motor_alone = calibration_with_all(
         &root,
         "motor-alone",
-        "isg_joins_torque_intervention = true",
-        "isg_joins_torque_intervention = false",
+        &[
+            on_model,
+            (
+                "isg_joins_torque_intervention = true",
+                "isg_joins_torque_intervention = false",
+            ),
+        ],
     );
-    let motor_alone = motor_alone.to_str().unwrap();
+    let (with_isg, motor_alone) = (with_isg.to_str().unwrap(), motor_alone.to_str().unwrap());
     let (with, without) = std::thread::scope(|sc| {
-        let a = sc.spawn(|| run(&root, &cycle, "with-isg", &[]));
+        let a = sc.spawn(|| run(&root, &cycle, "with-isg", &["--calibration", with_isg]));
         let b = sc.spawn(|| {
             run(
                 &root,
