@@ -207,6 +207,7 @@ pub struct Engine {
 impl Engine {
     /// Builds the scaled full-load curve and the fuel-rate map (torque rows incl. T = 0).
     pub fn new(p: &EngineParams, bsfc: &Grid, max_torque: &Curve) -> Result<Self, ConfigError> {
+        check_coverage(p, bsfc, max_torque)?;
         let k = p.torque_scale;
         let max_t = Table1::new(
             "speed_rad_s",
@@ -219,9 +220,7 @@ impl Engine {
             source,
         })?;
         let speeds: Vec<f64> = bsfc.cols.iter().map(|v| v * RAD_S_PER_RPM).collect();
-        let kb = p.bsfc_torque_scale;
-        let torques: Vec<f64> = bsfc.rows.iter().map(|v| v * kb).collect();
-        check_coverage(p, bsfc, max_torque)?;
+        let torques: Vec<f64> = bsfc.rows.iter().map(|v| v * p.bsfc_torque_scale).collect();
         let nc = speeds.len();
         let bsfc_t = Table2::new(
             "torque_nm",

@@ -697,7 +697,7 @@ fn the_led_oncoming_ramp_lowers_the_worst_upshift_jerk_and_its_learned_capacity_
         &root,
         "unled",
         &[(
-            "power_on_upshift_leads_oncoming_ramp = true ",
+            "power_on_upshift_leads_oncoming_ramp = true",
             "power_on_upshift_leads_oncoming_ramp = false",
         )],
     );
